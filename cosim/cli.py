@@ -1,0 +1,143 @@
+"""The `maglev-cosim` command line (also `python -m cosim`)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import MISSING, fields
+from pathlib import Path
+
+from controllers import CONTROLLERS
+from cosim.errors import ConfigError, CosimError
+from cosim.plant import INTERFACES
+from cosim.scenarios import SCENARIOS, MassRamp, RandomTrack, Track
+
+SCENARIO_PARTS = (("track / load", Track), ("load", MassRamp), ("random", RandomTrack))
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a bad option in one line, without the usage block."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+    return value
+
+
+def _add_scenario_options(parser: argparse.ArgumentParser) -> None:
+    seen = set()
+    for used_by, cls in SCENARIO_PARTS:
+        group = parser.add_argument_group(f"scenario options ({used_by})")
+        for f in fields(cls):
+            if f.name in seen:
+                continue
+            seen.add(f.name)
+            default = "" if f.default is MISSING else f" (default {f.default})"
+            group.add_argument(f"--{f.name.replace('_', '-')}", dest=f"sc_{f.name}",
+                               type=int if f.name == "seed" else float, metavar="X",
+                               help=f"{cls.__name__}.{f.name}{default}")
+
+
+def _scenario_options(args: argparse.Namespace) -> dict:
+    return {k[3:]: v for k, v in vars(args).items() if k.startswith("sc_") and v is not None}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="maglev-cosim", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    run = sub.add_parser("run", help="one closed-loop co-simulation, written to a folder")
+    run.add_argument("--plant", type=Path, help="plant FMU (default: the project's own, FMI 2)")
+    run.add_argument("--interface", choices=INTERFACES, default="cs",
+                     help="Co-Simulation or Model Exchange (default cs)")
+    run.add_argument("--controller", choices=CONTROLLERS, default="dobc")
+    run.add_argument("--scenario", choices=SCENARIOS, default="track")
+    run.add_argument("--step", type=positive_float, default=1e-3, metavar="S",
+                     help="communication step [s] (default 0.001)")
+    run.add_argument("--start", type=float, default=0.0, metavar="T", help="start time [s]")
+    run.add_argument("--stop", type=float, default=5.0, metavar="T", help="stop time [s]")
+    run.add_argument("--rtol", type=positive_float, default=1e-10,
+                     help="relative tolerance of the ME solver (default 1e-10)")
+    run.add_argument("--voltage-limit", action="store_true",
+                     help="clip |V_coil - Vo| to Table II's 3·Io·Rc")
+    run.add_argument("--out", type=Path, help="output folder "
+                     "(default results/run-<scenario>-<controller>/)")
+    run.add_argument("--no-plot", action="store_true", help="skip the PNG figures")
+    _add_scenario_options(run)
+
+    rep = sub.add_parser("reproduce", help="the paper's figures 2-5 and a comparison table")
+    rep.add_argument("--out", type=Path, default=Path("results"), help="default results/")
+    rep.add_argument("--interface", choices=INTERFACES, default="cs")
+
+    bld = sub.add_parser("build-fmu", help="build the plant FMUs (FMI 2 and FMI 3) from C")
+    bld.add_argument("--out", type=Path, help="output folder (default fmu/build/)")
+    return parser
+
+
+def _run(args: argparse.Namespace) -> int:
+    from cosim.output import prepare_dir
+    from cosim.run import run
+
+    if args.stop <= args.start:
+        raise ConfigError(f"--stop {args.stop} must be after --start {args.start}")
+    out = args.out or Path("results") / f"run-{args.scenario}-{args.controller}"
+    prepare_dir(out)  # fail before simulating, not after
+    result = run(plant=args.plant, interface=args.interface, controller=args.controller,
+                 scenario=args.scenario, step_s=args.step, start_s=args.start, stop_s=args.stop,
+                 rtol=args.rtol, voltage_limit=args.voltage_limit,
+                 scenario_options=_scenario_options(args), out_dir=out, plot=not args.no_plot)
+    m = result.metrics
+    checks = "; ".join(f"{k} {'pass' if c['pass'] else 'FAIL'}" for k, c in result.table_ii.items())
+    print(f"{result.status}: peak gap deviation {m['peak_gap_dev_m'] * 1e3:.3f} mm, "
+          f"peak voltage deviation {m['peak_u_coil_V']:.2f} V, "
+          f"settling {m['settling_time_s']:.3f} s, "
+          f"steady-state error {m['steady_state_error_m'] * 1e3:.2e} mm")
+    print(f"Table II: {checks}")
+    if result.trajectory.limited_steps:
+        print(f"voltage limit active in {result.trajectory.limited_steps} steps")
+    print(f"wrote {out}/")
+    if not result.ok:
+        print(f"error: {result.message}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from cosim.reproduce import reproduce
+
+    report = reproduce(args.out, interface=args.interface)
+    print(f"wrote {report}")
+    return 0
+
+
+def _build_fmu(args: argparse.Namespace) -> int:
+    from fmu import build_fmus
+
+    paths = build_fmus(args.out)
+    print(f"wrote {paths.fmi2}\nwrote {paths.fmi3}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    commands = {"run": _run, "reproduce": _reproduce, "build-fmu": _build_fmu}
+    try:
+        return commands[args.command](args)
+    except CosimError as e:
+        print(f"maglev-cosim {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"maglev-cosim {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,24 @@
+"""Errors a user can cause, each with a message that names the thing and the fix.
+
+The CLI prints `str(error)` for these and exits non-zero; anything else is a bug.
+"""
+
+
+class CosimError(Exception):
+    """Base of every error the user can cause or fix."""
+
+
+class ConfigError(CosimError):
+    """A bad option or configuration value."""
+
+
+class PlantError(CosimError):
+    """The plant FMU cannot be used: unreadable, incompatible, or missing a variable."""
+
+
+class SimulationError(CosimError):
+    """The plant failed during a run (an FMI error status, contact with the rail, NaN)."""
+
+    def __init__(self, message: str, time_s: float | None = None):
+        super().__init__(message)
+        self.time_s = time_s

@@ -1,0 +1,141 @@
+"""`maglev-cosim reproduce`: the paper's Figs. 2-5 and a table of its numbers beside ours."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from cosim.output import prepare_dir, write_run
+from cosim.plots import plt, save
+from cosim.run import RunResult, run
+from cosim.scenarios import make_scenario
+from fmu.parameters import PAPER
+
+RUNS = [(s, c) for s in ("track", "load") for c in ("dobc", "lqri", "lqr")]
+LABELS = {"dobc": "DOBC", "lqri": "LQR-I", "lqr": "LQR"}
+STYLE = {"track": "-", "load": "--"}
+COLOR = {"dobc": "C0", "lqri": "C1", "lqr": "C3"}
+
+# What the paper reports for the DOBC (Section V), as MODEL.md tabulates it.
+PAPER_REPORTS = {
+    "peak_gap_dev_m": ("< 6 mm", lambda v: v < 0.006),
+    "peak_u_coil_V": ("about 35 V", lambda v: abs(v - 35.0) <= 0.1 * 35.0),
+    "settling_time_s": ("< 2.2 s", lambda v: v < 2.2),
+    "steady_state_error_m": ("none", None),
+}
+
+
+def reproduce(out_dir: Path, interface: str = "cs") -> Path:
+    """Run the six closed loops, write their folders, the figures and paper_comparison.md."""
+    prepare_dir(out_dir)
+    results: dict[tuple[str, str], RunResult] = {}
+    for scenario, controller in RUNS:
+        r = run(interface=interface, controller=controller, scenario=scenario)
+        write_run(r, out_dir / f"run-{scenario}-{controller}", plot=False)
+        results[(scenario, controller)] = r
+    _fig2_track(out_dir)
+    _fig_pair(results, out_dir / "fig3_gap_voltage.png",
+              [("gap_dev", 1e3, "air gap deviation z_t − z [mm]"),
+               ("u_coil", 1.0, "coil voltage deviation u_coil [V]")])
+    _fig_pair(results, out_dir / "fig4_current_velocity.png",
+              [("current", 1.0, "coil current I [A]"),
+               ("velocity", 1.0, "magnet vertical velocity ż [m/s]")])
+    _fig5_load(results[("load", "dobc")], out_dir)
+    report = out_dir / "paper_comparison.md"
+    report.write_text(_comparison_table(results))
+    return report
+
+
+def _fig2_track(out_dir: Path) -> None:
+    sc = make_scenario("track", PAPER.Ms)
+    t = np.linspace(0.0, 5.0, 2001)
+    v = sc.track.rail_velocity(t)
+    fig, axes = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+    axes[0].plot(t, np.concatenate([[0.0], np.cumsum(np.diff(t) * v[1:])]))
+    axes[0].set_ylabel("rail position z_t [m]")
+    axes[1].plot(t, v)
+    axes[1].set_ylabel("rail velocity ż_t [m/s]")
+    axes[2].plot(t, np.gradient(v, t))
+    axes[2].set_ylabel("rail accel. [m/s²]")
+    axes[2].set_xlabel("time [s]")
+    axes[0].set_title("Fig. 2: track input, 15 m/s onto a 5 % gradient")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    save(fig, out_dir / "fig2_track_input.png")
+
+
+def _fig_pair(results, path: Path, panels) -> None:
+    fig, axes = plt.subplots(len(panels), 1, figsize=(7.5, 6.5), sharex=True)
+    for ax, (column, scale, label) in zip(axes, panels, strict=True):
+        framed = []
+        for (scenario, controller), r in results.items():
+            y = r.trajectory[column] * scale
+            ax.plot(r.trajectory["time"], y, STYLE[scenario], color=COLOR[controller],
+                    label=f"{LABELS[controller]}, {scenario}")
+            if controller != "lqr":
+                framed.append(y)
+        lo, hi = min(map(np.min, framed)), max(map(np.max, framed))
+        pad = 0.15 * (hi - lo)
+        ax.set_ylim(lo - pad, hi + pad)  # frame DOBC and LQR-I; plain LQR drifts off (see note)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    lqr = results[("track", "lqr")].metrics["steady_state_error_m"]
+    axes[0].set_title(f"DOBC vs LQR-I vs LQR (LQR leaves the frame: gap error "
+                      f"{lqr * 1e3:.0f} mm at 5 s)", fontsize=10)
+    axes[0].legend(fontsize=8, ncol=3)
+    axes[-1].set_xlabel("time [s]")
+    save(fig, path)
+
+
+def _fig5_load(r: RunResult, out_dir: Path) -> None:
+    fig, ax = plt.subplots(figsize=(7, 3))
+    ax.plot(r.trajectory["time"], r.trajectory["mass"])
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("suspended mass M [kg]")
+    ax.set_title("Fig. 5: load variation")
+    ax.grid(True, alpha=0.3)
+    save(fig, out_dir / "fig5_load.png")
+
+
+def _fmt(key: str, value: float) -> str:
+    if key.endswith("_m"):
+        return f"{value * 1e3:.3f} mm" if abs(value) >= 1e-6 else f"{value * 1e3:.1e} mm"
+    if key.endswith("_V"):
+        return f"{value:.2f} V"
+    return f"{value:.3f} s"
+
+
+def _comparison_table(results) -> str:
+    limits = results[("track", "dobc")].table_ii
+    names = {"peak_gap_dev_m": "peak air-gap deviation", "peak_u_coil_V":
+             "peak coil voltage deviation", "settling_time_s": "settling time (2 % band)",
+             "steady_state_error_m": "steady-state gap error (at 5 s)"}
+    cols = [("track", "dobc"), ("load", "dobc"), ("track", "lqri"), ("load", "lqri"),
+            ("track", "lqr"), ("load", "lqr")]
+    head = ["measure", "Table II limit", "paper, DOBC track"] + [
+        f"{LABELS[c]} {s}" for s, c in cols]
+    lines = ["# The paper's numbers beside the measured ones", "",
+             "Generated by `maglev-cosim reproduce` (nonlinear plant FMU, Co-Simulation, "
+             "h = 1 ms, 0-5 s). Each cell: the measured value, ✓/✗ against Table II.", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for key, name in names.items():
+        lim = limits[key]["limit"]
+        lim_text = "0" if key == "steady_state_error_m" else f"≤ {_fmt(key, lim)}"
+        row = [name, lim_text, PAPER_REPORTS[key][0]]
+        for sc in cols:
+            check = results[sc].table_ii[key]
+            row.append(f"{_fmt(key, check['value'])} {'✓' if check['pass'] else '✗'}")
+        lines.append("| " + " | ".join(row) + " |")
+    dobc = results[("track", "dobc")].metrics
+    agree = [f"- {PAPER_REPORTS[k][0]}: measured {_fmt(k, dobc[k])} — "
+             f"{'agrees' if PAPER_REPORTS[k][1](dobc[k]) else 'DISAGREES'}"
+             for k in PAPER_REPORTS if PAPER_REPORTS[k][1] is not None]
+    lines += ["", "Steady-state error passes when the final deviation is within the 2 % "
+              "settling band of the peak.", "", "## DOBC on the track against the paper", "",
+              *agree, "", "## Gains", ""]
+    for c in ("dobc", "lqri", "lqr"):
+        g = results[("track", c)].gains
+        lines.append(f"- {LABELS[c]}: " + "; ".join(
+            f"{k} = [{', '.join(f'{v:.6g}' for v in vals)}]" for k, vals in g.items()))
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,103 @@
+"""`cosim.run(...)`: one closed-loop co-simulation from options to a result object."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from controllers import CONTROLLERS, design_controller, paper_model
+from cosim.errors import ConfigError
+from cosim.interface import own_plant_interface
+from cosim.master import Trajectory, simulate
+from cosim.metrics import compute_metrics, table_ii_checks, table_ii_limits
+from cosim.plant import INTERFACES, FmuPlant
+from cosim.scenarios import make_scenario
+from fmu.parameters import PAPER
+
+
+@dataclass
+class RunResult:
+    """Everything a caller asks next: the series, the metrics, the configuration, the outcome."""
+
+    trajectory: Trajectory
+    metrics: dict[str, float]
+    table_ii: dict[str, dict]
+    gains: dict[str, list[float]]
+    config: dict
+    status: str
+    message: str = ""
+    files: list[Path] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "completed"
+
+    def summary(self) -> dict:
+        return {
+            "status": self.status,
+            "error": self.message or None,
+            **self.metrics,
+            "table_ii": self.table_ii,
+            "actuator_limited_steps": self.trajectory.limited_steps,
+            "gains": self.gains,
+            "options": self.config,
+        }
+
+
+def run(
+    plant: str | Path | None = None,
+    interface: str = "cs",
+    controller: str = "dobc",
+    scenario: str = "track",
+    step_s: float = 1e-3,
+    stop_s: float = 5.0,
+    start_s: float = 0.0,
+    rtol: float = 1e-10,
+    voltage_limit: bool = False,
+    scenario_options: dict | None = None,
+    out_dir: str | Path | None = None,
+    plot: bool = True,
+) -> RunResult:
+    """Run one closed-loop co-simulation and, with out_dir, write its files there.
+
+    plant: an FMU with the project's interface; default, the project's own (FMI 2) FMU.
+    interface: "cs" (Co-Simulation) or "me" (Model Exchange, integrated by CVode at rtol).
+    voltage_limit: clip |V_coil − Vo| to the Table II limit 3·Io·Rc.
+    """
+    if interface not in INTERFACES:
+        raise ConfigError(f"unknown interface {interface!r}: choose one of {', '.join(INTERFACES)}")
+    if controller not in CONTROLLERS:
+        raise ConfigError(
+            f"unknown controller {controller!r}: choose one of {', '.join(CONTROLLERS)}")
+    if not 0 < rtol < 1:
+        raise ConfigError(f"relative tolerance must be in (0, 1), got {rtol}")
+    params = PAPER
+    if plant is None:
+        from fmu import ensure_fmus
+
+        plant = ensure_fmus().fmi2
+    plant_interface = own_plant_interface(params)
+    sc = make_scenario(scenario, nominal_mass_kg=params.Ms, **(scenario_options or {}))
+    limits = table_ii_limits(params.Go, params.Io, params.Rc)
+    model = paper_model(params)
+    ctrl = design_controller(controller, model, step_s,
+                             u_limit_V=limits["peak_u_coil_V"] if voltage_limit else None)
+    config = {
+        "plant": str(plant), "interface": interface, "controller": controller,
+        "scenario": sc.describe(), "step_s": step_s, "start_s": start_s, "stop_s": stop_s,
+        "rtol": rtol, "voltage_limit_V": ctrl.u_limit_V, "linear_model": model.source,
+        "plant_parameters": params.as_dict(),
+    }
+    with FmuPlant(plant, plant_interface, kind=interface, rtol=rtol) as p:
+        traj = simulate(p, ctrl, sc, start_s, stop_s, step_s)
+    metrics = compute_metrics(traj["time"], traj["gap_dev"], traj["u_coil"], traj["velocity"],
+                              sc.start_s)
+    result = RunResult(
+        trajectory=traj, metrics=metrics, table_ii=table_ii_checks(metrics, limits),
+        gains=ctrl.gains, config=config, status=traj.status, message=traj.message,
+    )
+    if out_dir is not None:
+        from cosim.output import write_run
+
+        write_run(result, Path(out_dir), plot=plot)
+    return result

@@ -1,0 +1,146 @@
+"""Disturbance scenarios (MODEL.md): rail vertical velocity and suspended mass on the time grid.
+
+Every scenario is a pure function of the time grid, so the master samples it once before the
+loop (zero-order hold: the value at t_k is held over [t_k, t_k + h]).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
+
+from cosim.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Track:
+    """Gradient entry (Fig. 2): ż_t rises to speed·gradient, jerk- and acceleration-limited."""
+
+    speed_m_s: float = 15.0
+    gradient: float = 0.05
+    accel_m_s2: float = 0.5
+    jerk_m_s3: float = 1.0
+    start_s: float = 0.0
+
+    def rail_velocity(self, t: np.ndarray) -> np.ndarray:
+        v_end = self.speed_m_s * self.gradient
+        j = self.jerk_m_s3
+        # Peak acceleration: the limit, unless v_end is reached before it (triangular profile).
+        a = min(self.accel_m_s2, np.sqrt(abs(v_end) * j))
+        t_jerk = a / j
+        t_const = abs(v_end) / a - t_jerk
+        tau = np.clip(t - self.start_s, 0.0, None)
+        t1, t2 = t_jerk, t_jerk + t_const
+        t3 = t2 + t_jerk
+        v = np.where(
+            tau < t1, 0.5 * j * tau**2,
+            np.where(
+                tau < t2, 0.5 * j * t1**2 + a * (tau - t1),
+                np.where(tau < t3, abs(v_end) - 0.5 * j * (t3 - tau) ** 2, abs(v_end)),
+            ),
+        )
+        return np.sign(v_end) * v
+
+    @property
+    def duration_s(self) -> float:
+        a = min(self.accel_m_s2, np.sqrt(abs(self.speed_m_s * self.gradient) * self.jerk_m_s3))
+        return abs(self.speed_m_s * self.gradient) / a + a / self.jerk_m_s3
+
+
+@dataclass(frozen=True)
+class MassRamp:
+    """Load variation (Fig. 5, as MODEL.md defines it): a linear ramp of the suspended mass."""
+
+    mass_start_kg: float
+    mass_end_kg: float
+    ramp_start_s: float = 1.0
+    ramp_end_s: float = 3.0
+
+    def mass(self, t: np.ndarray) -> np.ndarray:
+        frac = np.clip((t - self.ramp_start_s) / (self.ramp_end_s - self.ramp_start_s), 0, 1)
+        return self.mass_start_kg + frac * (self.mass_end_kg - self.mass_start_kg)
+
+
+@dataclass(frozen=True)
+class RandomTrack:
+    """Track irregularities: rail velocity as white noise of variance 2π²·A_r·V/Ts."""
+
+    roughness_m: float = 1e-7
+    speed_m_s: float = 15.0
+    seed: int = 0
+
+    def rail_velocity(self, t: np.ndarray, step_s: float) -> np.ndarray:
+        variance = 2 * np.pi**2 * self.roughness_m * self.speed_m_s / step_s
+        rng = np.random.default_rng(self.seed)
+        return rng.normal(0.0, np.sqrt(variance), size=t.shape)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named scenario: rail velocity source, optional mass variation, and its start time."""
+
+    name: str
+    track: Track | None = None
+    random: RandomTrack | None = None
+    load: MassRamp | None = None
+    nominal_mass_kg: float = 1000.0
+    options: dict = field(default_factory=dict)
+
+    @property
+    def start_s(self) -> float:
+        """When the disturbance begins (settling time is measured from here)."""
+        return self.track.start_s if self.track else 0.0
+
+    @property
+    def varies_mass(self) -> bool:
+        return self.load is not None
+
+    def sample(self, t: np.ndarray, step_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Rail velocity [m/s] and suspended mass [kg] at each time of the grid."""
+        zt = np.zeros_like(t)
+        if self.track is not None:
+            zt += self.track.rail_velocity(t)
+        if self.random is not None:
+            zt += self.random.rail_velocity(t, step_s)
+        mass = self.load.mass(t) if self.load else np.full_like(t, self.nominal_mass_kg)
+        return zt, mass
+
+    def describe(self) -> dict:
+        parts = {"name": self.name}
+        for key in ("track", "random", "load"):
+            part = getattr(self, key)
+            if part is not None:
+                parts[key] = asdict(part)
+        return parts
+
+
+SCENARIOS = ("track", "load", "random", "none")
+LOAD_INCREASE = 0.25  # MODEL.md: the load ramp adds 25 % of the nominal mass
+
+
+def make_scenario(name: str, nominal_mass_kg: float, **options: float) -> Scenario:
+    """Build a scenario by name; options override the defaults of its parts (by field name)."""
+    if name not in SCENARIOS:
+        raise ConfigError(f"unknown scenario {name!r}: choose one of {', '.join(SCENARIOS)}")
+    parts: dict = {}
+    if name in ("track", "load"):
+        parts["track"] = Track
+    if name == "load":
+        parts["load"] = MassRamp
+    if name == "random":
+        parts["random"] = RandomTrack
+    accepted = {f.name for cls in parts.values() for f in fields(cls)}
+    unknown = sorted(set(options) - accepted)
+    if unknown:
+        raise ConfigError(
+            f"scenario {name!r} has no option(s) {', '.join(unknown)}; it takes: "
+            f"{', '.join(sorted(accepted)) or 'none'}"
+        )
+    if name == "load":
+        options.setdefault("mass_start_kg", nominal_mass_kg)
+        options.setdefault("mass_end_kg", options["mass_start_kg"] * (1 + LOAD_INCREASE))
+    built = {}
+    for key, cls in parts.items():
+        built[key] = cls(**{f.name: options[f.name] for f in fields(cls) if f.name in options})
+    return Scenario(name=name, nominal_mass_kg=nominal_mass_kg, options=dict(options), **built)
