@@ -1,0 +1,186 @@
+/* FMI-version-neutral plumbing: instance life cycle, logging, state checks, get/set loops. */
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "instance.h"
+
+ModelInstance *createModelInstance(const char *instanceName, InterfaceType type, LogFunction log,
+                                   void *environment, bool loggingOn) {
+    if (!instanceName || !*instanceName) return NULL; /* the standard requires a name */
+    ModelInstance *instance = calloc(1, sizeof(ModelInstance));
+    if (!instance) return NULL;
+    instance->instanceName = malloc(strlen(instanceName) + 1);
+    if (!instance->instanceName) {
+        free(instance);
+        return NULL;
+    }
+    strcpy(instance->instanceName, instanceName);
+    instance->type = type;
+    instance->log = log;
+    instance->environment = environment;
+    instance->logEvents = loggingOn;
+    /* Errors are reported unless the importer switches the category off explicitly: a silent
+     * fmiError leaves the user guessing. */
+    instance->logStatusError = true;
+    reset(instance);
+    return instance;
+}
+
+void freeModelInstance(ModelInstance *instance) {
+    if (!instance) return;
+    free(instance->instanceName);
+    free(instance);
+}
+
+static void logMessage(ModelInstance *instance, Status status, const char *category,
+                       const char *format, va_list args) {
+    char message[512];
+    vsnprintf(message, sizeof(message), format, args);
+    if (instance->log) {
+        instance->log(instance->environment, instance->instanceName, status, category, message);
+    }
+}
+
+void logEvent(ModelInstance *instance, const char *format, ...) {
+    if (!instance->logEvents) return;
+    va_list args;
+    va_start(args, format);
+    logMessage(instance, OK, "logEvents", format, args);
+    va_end(args);
+}
+
+void logError(ModelInstance *instance, const char *format, ...) {
+    if (!instance->logStatusError) return;
+    va_list args;
+    va_start(args, format);
+    logMessage(instance, Error, "logStatusError", format, args);
+    va_end(args);
+}
+
+Status setProblem(ModelInstance *instance, const char *format, ...) {
+    int n = snprintf(instance->problem, sizeof(instance->problem), "t = %.9g s: ",
+                     instance->time);
+    if (n < 0 || (size_t)n >= sizeof(instance->problem)) return Error;
+    va_list args;
+    va_start(args, format);
+    vsnprintf(instance->problem + n, sizeof(instance->problem) - (size_t)n, format, args);
+    va_end(args);
+    return Error;
+}
+
+bool allowedIn(ModelInstance *instance, const char *f, int states) {
+    if (!instance) return false;
+    if (instance->state & states) return true;
+    logError(instance, "%s must not be called in the current state (%d) of the FMU", f,
+             (int)instance->state);
+    instance->state = ModelError;
+    return false;
+}
+
+Status setDebugLogging(ModelInstance *instance, bool loggingOn, size_t nCategories,
+                       const char *const categories[]) {
+    if (nCategories == 0) {
+        instance->logEvents = instance->logStatusError = loggingOn;
+        return OK;
+    }
+    for (size_t i = 0; i < nCategories; i++) {
+        if (categories[i] && strcmp(categories[i], "logEvents") == 0) {
+            instance->logEvents = loggingOn;
+        } else if (categories[i] && strcmp(categories[i], "logStatusError") == 0) {
+            instance->logStatusError = loggingOn;
+        } else {
+            logError(instance, "unknown log category \"%s\" (known: logEvents, logStatusError)",
+                     categories[i] ? categories[i] : "(null)");
+            return Error;
+        }
+    }
+    return OK;
+}
+
+void reset(ModelInstance *instance) {
+    instance->state = Instantiated;
+    instance->time = 0;
+    instance->stepSize = 0;
+    instance->problem[0] = '\0';
+    setStartValues(instance);
+    instance->isDirty = true;
+}
+
+Status enterInitializationMode(ModelInstance *instance, double startTime) {
+    instance->time = startTime;
+    instance->state = InitializationMode;
+    instance->isDirty = true;
+    logEvent(instance, "entered initialization mode at t = %g s", startTime);
+    return OK;
+}
+
+Status exitInitializationMode(ModelInstance *instance) {
+    /* Still in InitializationMode here, so calculateValues puts the states at the equilibrium
+     * of the parameters set so far. */
+    instance->isDirty = true;
+    Status status = updateValues(instance);
+    if (status > Warning) return status;
+    if (!(instance->data.rtol > 0 && instance->data.atol > 0)) {
+        logError(instance, "the solver tolerances must be positive (rtol = %g, atol = %g)",
+                 instance->data.rtol, instance->data.atol);
+        instance->state = ModelError;
+        return Error;
+    }
+    instance->state = instance->type == ModelExchange ? EventMode : StepMode;
+    logEvent(instance, "initialized: I = %g A, Z_dot = %g m/s, G = %g m", instance->data.I,
+             instance->data.Z_dot, instance->data.G);
+    return OK;
+}
+
+Status updateValues(ModelInstance *instance) {
+    if (!instance->isDirty) return OK;
+    Status status = calculateValues(instance);
+    if (status > Warning) {
+        logError(instance, "%s", instance->problem);
+        instance->state = ModelError;
+        return status;
+    }
+    instance->isDirty = false;
+    return status;
+}
+
+Status finish(ModelInstance *instance, Status status) {
+    if (status > Warning) instance->state = ModelError;
+    return status;
+}
+
+Status getFloat64s(ModelInstance *instance, const unsigned vr[], size_t nvr, double values[]) {
+    if (nvr == 0) return OK;
+    /* before initialization the values are start values; afterwards they must be current */
+    if (instance->state != Instantiated) {
+        Status status = updateValues(instance);
+        if (status > Warning) return status;
+    } else {
+        calculateValues(instance); /* calculated parameters and the start state */
+    }
+    for (size_t i = 0; i < nvr; i++) {
+        if (getFloat64(instance, (ValueReference)vr[i], &values[i]) > Warning) {
+            return finish(instance, Error);
+        }
+    }
+    return OK;
+}
+
+Status setFloat64s(ModelInstance *instance, const unsigned vr[], size_t nvr,
+                   const double values[]) {
+    for (size_t i = 0; i < nvr; i++) {
+        if (setFloat64(instance, (ValueReference)vr[i], values[i]) > Warning) {
+            return finish(instance, Error);
+        }
+    }
+    if (nvr > 0) instance->isDirty = true;
+    return OK;
+}
+
+Status unknownValueReferences(ModelInstance *instance, const char *type, size_t nvr) {
+    if (nvr == 0) return OK;
+    logError(instance, "the model has no variables of type %s", type);
+    return finish(instance, Error);
+}

@@ -1,0 +1,90 @@
+"""End-to-end closed loops on the project's FMU: the paper's claims and interface agreement."""
+
+import json
+
+import numpy as np
+import pytest
+
+from cosim import run
+from cosim.master import COLUMNS
+
+
+@pytest.fixture(scope="module")
+def track_dobc(fmus):
+    return run(plant=fmus.fmi2, controller="dobc", scenario="track")
+
+
+def test_dobc_on_the_track_meets_table_ii_and_the_papers_figures(track_dobc):
+    r = track_dobc
+    assert r.ok, r.message
+    assert all(check["pass"] for check in r.table_ii.values()), r.table_ii
+    m = r.metrics
+    assert m["peak_gap_dev_m"] < 0.006  # paper: < 6 mm
+    assert m["settling_time_s"] < 2.2  # paper: < 2.2 s
+    assert m["peak_u_coil_V"] == pytest.approx(35.0, rel=0.1)  # paper: "about 35 V"
+    # No steady-state error: at 5 s (3 s after the gradient is reached) well under a micrometre.
+    assert abs(m["steady_state_error_m"]) < 1e-6
+
+
+def test_dobc_with_load_variation_keeps_the_gap_and_no_steady_state_error(fmus):
+    r = run(plant=fmus.fmi2, controller="dobc", scenario="load")
+    assert r.ok, r.message
+    assert r.metrics["peak_gap_dev_m"] < 0.006  # paper: still < 6 mm
+    assert abs(r.metrics["steady_state_error_m"]) < 1e-6
+
+
+def test_plain_lqr_keeps_a_large_steady_state_error_on_the_gradient(fmus):
+    r = run(plant=fmus.fmi2, controller="lqr", scenario="track")
+    # MODEL.md: the track input is mismatched; LQR alone cannot remove its effect.
+    assert abs(r.metrics["steady_state_error_m"]) > 0.0075
+    assert not r.table_ii["steady_state_error_m"]["pass"]
+
+
+def test_lqri_baseline_removes_the_steady_state_error(fmus):
+    r = run(plant=fmus.fmi2, controller="lqri", scenario="track")
+    assert r.ok, r.message
+    assert abs(r.metrics["steady_state_error_m"]) < 1e-5
+
+
+@pytest.mark.parametrize("version,interface", [(2, "me"), (3, "cs"), (3, "me")])
+def test_interfaces_and_fmi_versions_give_the_same_numbers(fmus, track_dobc, version, interface):
+    r = run(plant=fmus.for_version(version), interface=interface, controller="dobc",
+            scenario="track")
+    assert r.ok, r.message
+    ref = track_dobc.metrics
+    for key in ("peak_gap_dev_m", "peak_u_coil_V"):
+        assert r.metrics[key] == pytest.approx(ref[key], rel=1e-6), key
+    assert r.metrics["settling_time_s"] == pytest.approx(ref["settling_time_s"], abs=1.5e-3)
+    gap_diff = np.abs(r.trajectory["gap"] - track_dobc.trajectory["gap"]).max()
+    assert gap_diff < 1e-6 * ref["peak_gap_dev_m"]
+
+
+def test_no_disturbance_keeps_the_equilibrium(fmus):
+    r = run(plant=fmus.fmi2, controller="dobc", scenario="none", stop_s=1.0)
+    # Rounding only: the FMU starts at (Io, 0, Go) exactly and the controller sees zero error.
+    assert r.metrics["peak_gap_dev_m"] < 1e-12
+    assert r.metrics["peak_u_coil_V"] < 1e-6
+
+
+def test_time_grid_has_no_accumulated_drift(fmus):
+    r = run(plant=fmus.fmi2, controller="lqr", scenario="none", step_s=1e-3, stop_s=2.0)
+    t = r.trajectory["time"]
+    assert len(t) == 2001
+    assert np.array_equal(t, 0.0 + 1e-3 * np.arange(2001))
+
+
+def test_run_writes_csv_summary_and_figures(fmus, tmp_path):
+    out = tmp_path / "run"
+    r = run(plant=fmus.fmi2, controller="dobc", scenario="track", stop_s=0.5, out_dir=out)
+    header = (out / "result.csv").read_text().splitlines()[0]
+    assert header == ",".join(f'"{c}"' for c in COLUMNS)
+    rows = np.loadtxt(out / "result.csv", delimiter=",", skiprows=1)
+    assert rows.shape == (501, len(COLUMNS))
+    np.testing.assert_array_equal(rows, r.trajectory.data)
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("peak_gap_dev_m", "peak_u_coil_V", "settling_time_s", "steady_state_error_m",
+                "table_ii", "gains", "options", "status"):
+        assert key in summary
+    assert summary["gains"]["Kd"] == pytest.approx([-2.1, 35.97, 742.16], abs=5e-3)
+    for name in ("gap.png", "voltage.png", "current.png", "velocity.png"):
+        assert (out / name).stat().st_size > 10_000
