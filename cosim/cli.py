@@ -11,6 +11,7 @@ from controllers import CONTROLLERS
 from cosim.errors import ConfigError, CosimError
 from cosim.plant import INTERFACES
 from cosim.scenarios import SCENARIOS, MassRamp, RandomTrack, Track
+from fmu.builder import FmuBuildError
 
 SCENARIO_PARTS = (("track / load", Track), ("load", MassRamp), ("random", RandomTrack))
 
@@ -68,6 +69,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="relative tolerance of the ME solver (default 1e-10)")
     run.add_argument("--voltage-limit", action="store_true",
                      help="clip |V_coil - Vo| to Table II's 3·Io·Rc")
+    run.add_argument("--observer-gain", type=positive_float, default=15.0, metavar="L",
+                     help="DOBC observer gain, L = value·I (default 15, eq. 28)")
+    run.add_argument("--integral-weight", type=positive_float, metavar="Q",
+                     help="LQR-I weight on the gap integral (default: matches the DOBC loop's "
+                     "slowest pole)")
     run.add_argument("--out", type=Path, help="output folder "
                      "(default results/run-<scenario>-<controller>/)")
     run.add_argument("--no-plot", action="store_true", help="skip the PNG figures")
@@ -93,6 +99,7 @@ def _run(args: argparse.Namespace) -> int:
     result = run(plant=args.plant, interface=args.interface, controller=args.controller,
                  scenario=args.scenario, step_s=args.step, start_s=args.start, stop_s=args.stop,
                  rtol=args.rtol, voltage_limit=args.voltage_limit,
+                 observer_gain=args.observer_gain, integral_weight=args.integral_weight,
                  scenario_options=_scenario_options(args), out_dir=out, plot=not args.no_plot)
     m = result.metrics
     checks = "; ".join(f"{k} {'pass' if c['pass'] else 'FAIL'}" for k, c in result.table_ii.items())
@@ -131,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     commands = {"run": _run, "reproduce": _reproduce, "build-fmu": _build_fmu}
     try:
         return commands[args.command](args)
-    except CosimError as e:
+    except (CosimError, FmuBuildError) as e:
         print(f"maglev-cosim {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

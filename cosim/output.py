@@ -28,6 +28,7 @@ def _atomic(path: Path, write) -> None:
     """Write through a temporary file in the same folder, then rename: never a half file."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
+    os.chmod(tmp, 0o644)  # mkstemp makes it private; results are meant to be shared
     try:
         write(Path(tmp))
         os.replace(tmp, path)

@@ -44,6 +44,14 @@ class RunResult:
         }
 
 
+def _display_path(path: Path) -> str:
+    """Relative to the working folder where possible, so that summaries don't name a machine."""
+    try:
+        return str(path.resolve().relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
 def run(
     plant: str | Path | None = None,
     interface: str = "cs",
@@ -54,6 +62,8 @@ def run(
     start_s: float = 0.0,
     rtol: float = 1e-10,
     voltage_limit: bool = False,
+    observer_gain: float = 15.0,
+    integral_weight: float | None = None,
     scenario_options: dict | None = None,
     out_dir: str | Path | None = None,
     plot: bool = True,
@@ -63,6 +73,7 @@ def run(
     plant: an FMU with the project's interface; default, the project's own (FMI 2) FMU.
     interface: "cs" (Co-Simulation) or "me" (Model Exchange, integrated by CVode at rtol).
     voltage_limit: clip |V_coil − Vo| to the Table II limit 3·Io·Rc.
+    observer_gain, integral_weight: see controllers.design_controller.
     """
     if interface not in INTERFACES:
         raise ConfigError(f"unknown interface {interface!r}: choose one of {', '.join(INTERFACES)}")
@@ -81,9 +92,10 @@ def run(
     limits = table_ii_limits(params.Go, params.Io, params.Rc)
     model = paper_model(params)
     ctrl = design_controller(controller, model, step_s,
-                             u_limit_V=limits["peak_u_coil_V"] if voltage_limit else None)
+                             u_limit_V=limits["peak_u_coil_V"] if voltage_limit else None,
+                             observer_gain=observer_gain, integral_weight=integral_weight)
     config = {
-        "plant": str(plant), "interface": interface, "controller": controller,
+        "plant": _display_path(Path(plant)), "interface": interface, "controller": controller,
         "scenario": sc.describe(), "step_s": step_s, "start_s": start_s, "stop_s": stop_s,
         "rtol": rtol, "voltage_limit_V": ctrl.u_limit_V, "linear_model": model.source,
         "plant_parameters": params.as_dict(),
