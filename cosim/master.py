@@ -54,7 +54,7 @@ def time_grid(start_s: float, stop_s: float, step_s: float) -> np.ndarray:
 
 def simulate(
     plant: FmuPlant, controller: DiscreteController, scenario: Scenario,
-    start_s: float, stop_s: float, step_s: float,
+    start_s: float, stop_s: float, step_s: float, plant_parameters: dict | None = None,
 ) -> Trajectory:
     """Run the closed loop; an FMU failure stops the run but keeps every row reached."""
     t = time_grid(start_s, stop_s, step_s)
@@ -78,7 +78,7 @@ def simulate(
     status, message, rows = "completed", "", len(t)
     try:
         inputs[:] = (op.voltage_V, rail_velocity[0], mass[0])
-        y = plant.start(start_s, inputs)
+        y = plant.start(start_s, inputs, plant_parameters)
         for k in range(len(t)):
             row = data[k]
             gap, current, velocity = y

@@ -81,6 +81,7 @@ class FmuPlant:
                 f"interface: run it with --interface {other}"
             )
         variables = {v.name: v for v in md.modelVariables}
+        self._variables = variables
         self._in = _Port(interface.inputs().values(), variables, self.path.name)
         self._out = _Port(interface.outputs().values(), variables, self.path.name)
         self._par_vrs, self._par_values = _parameter_refs(interface.parameters, variables,
@@ -128,15 +129,26 @@ class FmuPlant:
 
     # -- running ----------------------------------------------------------------------------
 
-    def start(self, start_s: float, inputs_si: np.ndarray) -> np.ndarray:
-        """Initialise at start_s with the given inputs; returns the SI outputs there."""
+    def start(self, start_s: float, inputs_si: np.ndarray,
+              parameters: dict[str, float] | None = None) -> np.ndarray:
+        """Initialise at start_s with the given inputs; returns the SI outputs there.
+
+        parameters: start values for this run, on top of the interface's (e.g. a sweep's
+        perturbed Rc); names are checked against the model description.
+        """
         self.time_s = start_s
+        vrs, values = self._par_vrs, self._par_values
+        if parameters:
+            extra_vrs, extra_values = _parameter_refs(parameters, self._variables, self.path.name)
+            override = dict(zip(vrs, values, strict=True)) | dict(
+                zip(extra_vrs, extra_values, strict=True))
+            vrs, values = list(override), list(override.values())
         with self._fmi_errors("initialisation"):
             fmu = self.fmu
             if self.is_fmi2:
                 fmu.setupExperiment(startTime=start_s)
-            if self._par_vrs:
-                self._set(self._par_vrs, self._par_values)
+            if vrs:
+                self._set(vrs, values)
             self._set(self._in.vrs, self._in.to_fmu(inputs_si))
             if self.is_fmi2:
                 fmu.enterInitializationMode()
@@ -162,6 +174,14 @@ class FmuPlant:
     def outputs(self) -> np.ndarray:
         with self._fmi_errors("reading outputs"):
             return self._out.to_si(self._get(self._out.vrs))
+
+    def reset(self) -> None:
+        """Back to the instantiated state (fmiReset), ready for another `start`: a sweep reuses
+        one instance instead of loading the FMU again."""
+        with self._fmi_errors("reset"):
+            self.fmu.reset()
+        self._solver = None
+        self.log.messages.clear()
 
     def close(self) -> None:
         try:

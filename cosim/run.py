@@ -1,18 +1,22 @@
-"""`cosim.run(...)`: one closed-loop co-simulation from options to a result object."""
+"""`cosim.run(...)`: one closed-loop co-simulation from options to a result object.
+
+`run` opens the plant, calls `run_on` and writes the files; `run_on` takes an open plant, so a
+sweep can reuse one FMU instance (with `FmuPlant.reset`) across many runs.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from controllers import CONTROLLERS, design_controller, paper_model
+from controllers import CONTROLLERS, LinearModel, design_controller, paper_model
 from cosim.errors import ConfigError
-from cosim.interface import own_plant_interface
+from cosim.interface import PlantInterface, own_plant_interface
 from cosim.master import Trajectory, simulate
 from cosim.metrics import compute_metrics, table_ii_checks, table_ii_limits
 from cosim.plant import INTERFACES, FmuPlant
 from cosim.scenarios import make_scenario
-from fmu.parameters import PAPER
+from fmu.parameters import PAPER, PlantParameters
 
 
 @dataclass
@@ -52,62 +56,87 @@ def _display_path(path: Path) -> str:
         return str(path)
 
 
-def run(
-    plant: str | Path | None = None,
-    interface: str = "cs",
+def open_plant(
+    plant: str | Path | None = None, interface: str = "cs", rtol: float = 1e-10,
+    plant_interface: PlantInterface | None = None, instance_name: str = "plant",
+) -> FmuPlant:
+    """The plant FMU (default: the project's own, FMI 2), ready for `run_on`."""
+    if interface not in INTERFACES:
+        raise ConfigError(f"unknown interface {interface!r}: choose one of {', '.join(INTERFACES)}")
+    if not 0 < rtol < 1:
+        raise ConfigError(f"relative tolerance must be in (0, 1), got {rtol}")
+    if plant is None:
+        from fmu import ensure_fmus
+
+        plant = ensure_fmus().fmi2
+    return FmuPlant(plant, plant_interface or own_plant_interface(PAPER), kind=interface,
+                    rtol=rtol, instance_name=instance_name)
+
+
+def run_on(
+    plant: FmuPlant,
     controller: str = "dobc",
     scenario: str = "track",
     step_s: float = 1e-3,
     stop_s: float = 5.0,
     start_s: float = 0.0,
-    rtol: float = 1e-10,
     voltage_limit: bool = False,
     observer_gain: float = 15.0,
     integral_weight: float | None = None,
     scenario_options: dict | None = None,
+    plant_parameters: dict[str, float] | None = None,
+    model: LinearModel | None = None,
+    design_parameters: PlantParameters = PAPER,
+) -> RunResult:
+    """One closed loop on an open plant (which is started here; reset it between runs).
+
+    plant_parameters: FMU start values for this run only (the plant is perturbed, the
+    controller is not). model: the linear model to design from; default, the paper's analytic
+    model at design_parameters.
+    """
+    if controller not in CONTROLLERS:
+        raise ConfigError(
+            f"unknown controller {controller!r}: choose one of {', '.join(CONTROLLERS)}")
+    params = design_parameters
+    sc = make_scenario(scenario, nominal_mass_kg=params.Ms, **(scenario_options or {}))
+    limits = table_ii_limits(params.Go, params.Io, params.Rc)
+    model = model or paper_model(params)
+    ctrl = design_controller(controller, model, step_s,
+                             u_limit_V=limits["peak_u_coil_V"] if voltage_limit else None,
+                             observer_gain=observer_gain, integral_weight=integral_weight)
+    config = {
+        "plant": _display_path(plant.path), "interface": plant.kind, "controller": controller,
+        "scenario": sc.describe(), "step_s": step_s, "start_s": start_s, "stop_s": stop_s,
+        "rtol": plant.rtol, "voltage_limit_V": ctrl.u_limit_V, "linear_model": model.source,
+        "design_parameters": params.as_dict(), "plant_parameters": plant_parameters or {},
+    }
+    traj = simulate(plant, ctrl, sc, start_s, stop_s, step_s, plant_parameters)
+    metrics = compute_metrics(traj["time"], traj["gap_dev"], traj["u_coil"], traj["velocity"],
+                              sc.start_s)
+    return RunResult(
+        trajectory=traj, metrics=metrics, table_ii=table_ii_checks(metrics, limits),
+        gains=ctrl.gains, config=config, status=traj.status, message=traj.message,
+    )
+
+
+def run(
+    plant: str | Path | None = None,
+    interface: str = "cs",
+    rtol: float = 1e-10,
     out_dir: str | Path | None = None,
     plot: bool = True,
+    **options,
 ) -> RunResult:
     """Run one closed-loop co-simulation and, with out_dir, write its files there.
 
     plant: an FMU with the project's interface; default, the project's own (FMI 2) FMU.
     interface: "cs" (Co-Simulation) or "me" (Model Exchange, integrated by CVode at rtol).
-    voltage_limit: clip |V_coil − Vo| to the Table II limit 3·Io·Rc.
-    observer_gain, integral_weight: see controllers.design_controller.
+    options: those of `run_on` (controller, scenario, step_s, stop_s, start_s, voltage_limit
+    — clip |V_coil − Vo| to Table II's 3·Io·Rc —, observer_gain, integral_weight,
+    scenario_options, plant_parameters).
     """
-    if interface not in INTERFACES:
-        raise ConfigError(f"unknown interface {interface!r}: choose one of {', '.join(INTERFACES)}")
-    if controller not in CONTROLLERS:
-        raise ConfigError(
-            f"unknown controller {controller!r}: choose one of {', '.join(CONTROLLERS)}")
-    if not 0 < rtol < 1:
-        raise ConfigError(f"relative tolerance must be in (0, 1), got {rtol}")
-    params = PAPER
-    if plant is None:
-        from fmu import ensure_fmus
-
-        plant = ensure_fmus().fmi2
-    plant_interface = own_plant_interface(params)
-    sc = make_scenario(scenario, nominal_mass_kg=params.Ms, **(scenario_options or {}))
-    limits = table_ii_limits(params.Go, params.Io, params.Rc)
-    model = paper_model(params)
-    ctrl = design_controller(controller, model, step_s,
-                             u_limit_V=limits["peak_u_coil_V"] if voltage_limit else None,
-                             observer_gain=observer_gain, integral_weight=integral_weight)
-    config = {
-        "plant": _display_path(Path(plant)), "interface": interface, "controller": controller,
-        "scenario": sc.describe(), "step_s": step_s, "start_s": start_s, "stop_s": stop_s,
-        "rtol": rtol, "voltage_limit_V": ctrl.u_limit_V, "linear_model": model.source,
-        "plant_parameters": params.as_dict(),
-    }
-    with FmuPlant(plant, plant_interface, kind=interface, rtol=rtol) as p:
-        traj = simulate(p, ctrl, sc, start_s, stop_s, step_s)
-    metrics = compute_metrics(traj["time"], traj["gap_dev"], traj["u_coil"], traj["velocity"],
-                              sc.start_s)
-    result = RunResult(
-        trajectory=traj, metrics=metrics, table_ii=table_ii_checks(metrics, limits),
-        gains=ctrl.gains, config=config, status=traj.status, message=traj.message,
-    )
+    with open_plant(plant, interface, rtol) as p:
+        result = run_on(p, **options)
     if out_dir is not None:
         from cosim.output import write_run
 

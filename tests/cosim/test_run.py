@@ -88,3 +88,20 @@ def test_run_writes_csv_summary_and_figures(fmus, tmp_path):
     assert summary["gains"]["Kd"] == pytest.approx([-2.1, 35.97, 742.16], abs=5e-3)
     for name in ("gap.png", "voltage.png", "current.png", "velocity.png"):
         assert (out / name).stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("interface", ["cs", "me"])
+def test_one_instance_reused_with_reset_gives_identical_runs(fmus, interface):
+    from cosim.run import open_plant, run_on
+
+    with open_plant(fmus.fmi3, interface) as plant:
+        first = run_on(plant, scenario="load", stop_s=1.5)
+        plant.reset()
+        perturbed = run_on(plant, scenario="load", stop_s=1.5, plant_parameters={"Rc": 12.0})
+        plant.reset()
+        again = run_on(plant, scenario="load", stop_s=1.5)
+    assert np.array_equal(first.trajectory.data, again.trajectory.data)
+    # A 20 % larger coil resistance must show in the plant (same nominal controller).
+    assert perturbed.gains == first.gains
+    assert abs(perturbed.metrics["peak_u_coil_V"] - first.metrics["peak_u_coil_V"]) > 0.1
+    assert perturbed.config["plant_parameters"] == {"Rc": 12.0}
