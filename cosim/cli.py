@@ -34,6 +34,9 @@ def positive_float(text: str) -> float:
 
 
 def _add_scenario_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--mass-kg", dest="sc_mass_kg", type=float, metavar="X",
+                        help="constant suspended mass, or where the load ramp starts "
+                        "(default Ms)")
     seen = set()
     for used_by, cls in SCENARIO_PARTS:
         group = parser.add_argument_group(f"scenario options ({used_by})")

@@ -16,6 +16,14 @@ class PlantError(CosimError):
     """The plant FMU cannot be used: unreadable, incompatible, or missing a variable."""
 
 
+class PlantCrashed(CosimError):
+    """An isolated plant's process died (segfault, abort) during an FMI call."""
+
+
+class PlantTimeout(CosimError):
+    """An isolated plant did not answer an FMI call within its timeout."""
+
+
 class SimulationError(CosimError):
     """The plant failed during a run (an FMI error status, contact with the rail, NaN)."""
 

@@ -59,11 +59,6 @@ def simulate(
     """Run the closed loop; an FMU failure stops the run but keeps every row reached."""
     t = time_grid(start_s, stop_s, step_s)
     interface: PlantInterface = plant.interface
-    if scenario.varies_mass and interface.mass is None:
-        raise ConfigError(
-            f"scenario {scenario.name!r} varies the suspended mass, but the plant has no mass "
-            "input: map one (inputs.mass) or choose a scenario without load variation"
-        )
     op = interface.operating_point
     rail_velocity, mass = scenario.sample(t, step_s)
     data = np.full((len(t), len(COLUMNS)), np.nan)

@@ -99,6 +99,12 @@ def run_on(
             f"unknown controller {controller!r}: choose one of {', '.join(CONTROLLERS)}")
     params = design_parameters
     sc = make_scenario(scenario, nominal_mass_kg=params.Ms, **(scenario_options or {}))
+    if plant.interface.mass is None and sc.varies_mass(params.Ms):
+        raise ConfigError(
+            f"scenario {scenario!r} changes the suspended mass, but the plant {plant.path.name} "
+            "has no mass input: map one (inputs.mass in the plant map) or run a scenario "
+            "without load variation"
+        )
     limits = table_ii_limits(params.Go, params.Io, params.Rc)
     model = model or paper_model(params)
     ctrl = design_controller(controller, model, step_s,

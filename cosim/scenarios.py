@@ -84,7 +84,7 @@ class Scenario:
     track: Track | None = None
     random: RandomTrack | None = None
     load: MassRamp | None = None
-    nominal_mass_kg: float = 1000.0
+    mass_kg: float = 1000.0  # the constant suspended mass when there is no load ramp
     options: dict = field(default_factory=dict)
 
     @property
@@ -92,9 +92,9 @@ class Scenario:
         """When the disturbance begins (settling time is measured from here)."""
         return self.track.start_s if self.track else 0.0
 
-    @property
-    def varies_mass(self) -> bool:
-        return self.load is not None
+    def varies_mass(self, plant_nominal_kg: float) -> bool:
+        """Whether the plant needs a mass input: a load ramp, or a mass other than nominal."""
+        return self.load is not None or self.mass_kg != plant_nominal_kg
 
     def sample(self, t: np.ndarray, step_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Rail velocity [m/s] and suspended mass [kg] at each time of the grid."""
@@ -103,11 +103,11 @@ class Scenario:
             zt += self.track.rail_velocity(t)
         if self.random is not None:
             zt += self.random.rail_velocity(t, step_s)
-        mass = self.load.mass(t) if self.load else np.full_like(t, self.nominal_mass_kg)
+        mass = self.load.mass(t) if self.load else np.full_like(t, self.mass_kg)
         return zt, mass
 
     def describe(self) -> dict:
-        parts = {"name": self.name}
+        parts = {"name": self.name, "mass_kg": self.mass_kg}
         for key in ("track", "random", "load"):
             part = getattr(self, key)
             if part is not None:
@@ -120,9 +120,17 @@ LOAD_INCREASE = 0.25  # MODEL.md: the load ramp adds 25 % of the nominal mass
 
 
 def make_scenario(name: str, nominal_mass_kg: float, **options: float) -> Scenario:
-    """Build a scenario by name; options override the defaults of its parts (by field name)."""
+    """Build a scenario by name; options override the defaults of its parts (by field name).
+
+    Every scenario also takes mass_kg: the constant suspended mass (default nominal_mass_kg),
+    for the load scenario the mass the ramp starts from.
+    """
     if name not in SCENARIOS:
         raise ConfigError(f"unknown scenario {name!r}: choose one of {', '.join(SCENARIOS)}")
+    options = dict(options)
+    mass_kg = float(options.pop("mass_kg", nominal_mass_kg))
+    if not mass_kg > 0:
+        raise ConfigError(f"suspended mass must be positive, got mass_kg = {mass_kg}")
     parts: dict = {}
     if name in ("track", "load"):
         parts["track"] = Track
@@ -138,9 +146,9 @@ def make_scenario(name: str, nominal_mass_kg: float, **options: float) -> Scenar
             f"{', '.join(sorted(accepted)) or 'none'}"
         )
     if name == "load":
-        options.setdefault("mass_start_kg", nominal_mass_kg)
+        options.setdefault("mass_start_kg", mass_kg)
         options.setdefault("mass_end_kg", options["mass_start_kg"] * (1 + LOAD_INCREASE))
     built = {}
     for key, cls in parts.items():
         built[key] = cls(**{f.name: options[f.name] for f in fields(cls) if f.name in options})
-    return Scenario(name=name, nominal_mass_kg=nominal_mass_kg, options=dict(options), **built)
+    return Scenario(name=name, mass_kg=mass_kg, options=dict(options), **built)

@@ -43,7 +43,18 @@ def test_load_ramp_adds_a_quarter_of_the_nominal_mass_between_one_and_three_seco
     t = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
     _, m = sc.sample(t, 1e-3)
     np.testing.assert_allclose(m, [1000, 1000, 1125, 1250, 1250])
-    assert sc.varies_mass and not make_scenario("track", 1000.0).varies_mass
+    assert sc.varies_mass(1000.0) and not make_scenario("track", 1000.0).varies_mass(1000.0)
+    assert make_scenario("track", 1000.0, mass_kg=1300.0).varies_mass(1000.0)
+
+
+def test_constant_mass_option_sets_the_mass_and_the_load_ramp_start():
+    t = np.array([0.0, 2.0, 4.0])
+    _, m = make_scenario("none", 1000.0, mass_kg=1300.0).sample(t, 1e-3)
+    np.testing.assert_allclose(m, 1300.0)
+    _, m = make_scenario("load", 1000.0, mass_kg=1200.0).sample(t, 1e-3)
+    np.testing.assert_allclose(m, [1200.0, 1350.0, 1500.0])  # +25 % of the ramp's start
+    with pytest.raises(ConfigError, match="mass must be positive"):
+        make_scenario("none", 1000.0, mass_kg=0.0)
 
 
 def test_random_track_has_the_defined_variance_and_is_seeded():
