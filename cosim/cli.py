@@ -60,8 +60,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="one closed-loop co-simulation, written to a folder")
     run.add_argument("--plant", type=Path, help="plant FMU (default: the project's own, FMI 2)")
-    run.add_argument("--interface", choices=INTERFACES, default="cs",
-                     help="Co-Simulation or Model Exchange (default cs)")
+    run.add_argument("--plant-map", type=Path, metavar="MAP",
+                     help="TOML plant map for an FMU with other names, units or conventions")
+    run.add_argument("--interface", choices=INTERFACES,
+                     help="Co-Simulation or Model Exchange (default: the map's, else cs)")
     run.add_argument("--controller", choices=CONTROLLERS, default="dobc")
     run.add_argument("--scenario", choices=SCENARIOS, default="track")
     run.add_argument("--step", type=positive_float, default=1e-3, metavar="S",
@@ -86,6 +88,11 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", type=Path, default=Path("results"), help="default results/")
     rep.add_argument("--interface", choices=INTERFACES, default="cs")
 
+    chk = sub.add_parser("check-plant", help="check a plant map or FMU against the roles")
+    chk.add_argument("target", type=Path, help="MAP.toml or FMU")
+    chk.add_argument("--interface", choices=INTERFACES,
+                     help="interface to check (default: the map's, else cs)")
+
     bld = sub.add_parser("build-fmu", help="build the plant FMUs (FMI 2 and FMI 3) from C")
     bld.add_argument("--out", type=Path, help="output folder (default fmu/build/)")
     return parser
@@ -99,8 +106,9 @@ def _run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--stop {args.stop} must be after --start {args.start}")
     out = args.out or Path("results") / f"run-{args.scenario}-{args.controller}"
     prepare_dir(out)  # fail before simulating, not after
-    result = run(plant=args.plant, interface=args.interface, controller=args.controller,
-                 scenario=args.scenario, step_s=args.step, start_s=args.start, stop_s=args.stop,
+    result = run(plant=args.plant, plant_map=args.plant_map, interface=args.interface,
+                 controller=args.controller, scenario=args.scenario, step_s=args.step,
+                 start_s=args.start, stop_s=args.stop,
                  rtol=args.rtol, voltage_limit=args.voltage_limit,
                  observer_gain=args.observer_gain, integral_weight=args.integral_weight,
                  scenario_options=_scenario_options(args), out_dir=out, plot=not args.no_plot)
@@ -128,6 +136,12 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_plant(args: argparse.Namespace) -> int:
+    from cosim.plant_report import check_plant_command
+
+    return check_plant_command(args.target, args.interface)
+
+
 def _build_fmu(args: argparse.Namespace) -> int:
     from fmu import build_fmus
 
@@ -138,7 +152,8 @@ def _build_fmu(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    commands = {"run": _run, "reproduce": _reproduce, "build-fmu": _build_fmu}
+    commands = {"run": _run, "reproduce": _reproduce, "check-plant": _check_plant,
+                "build-fmu": _build_fmu}
     try:
         return commands[args.command](args)
     except (CosimError, FmuBuildError) as e:

@@ -27,14 +27,17 @@ OUTPUT_ROLES = ("gap", "current", "velocity")
 
 @dataclass(frozen=True)
 class Signal:
-    """One FMU variable and its conversion to SI: SI = scale · value + offset."""
+    """One FMU variable and its relation to SI: SI = scale · (value in SI units) + offset.
+
+    The variable's unit (declared in the model description, or `unit` here where it declares
+    none) converts its value to SI units first; scale and offset then map a different
+    convention (e.g. scale = -1 for a velocity positive the other way).
+    """
 
     name: str
     scale: float = 1.0
     offset: float = 0.0
-
-    def to_fmu(self, si_value: float) -> float:
-        return (si_value - self.offset) / self.scale
+    unit: str | None = None
 
 
 @dataclass(frozen=True)

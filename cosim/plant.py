@@ -11,7 +11,7 @@ from ctypes import byref
 from pathlib import Path
 
 import numpy as np
-from fmpy import extract, read_model_description
+from fmpy import extract
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Model,
@@ -25,6 +25,7 @@ from fmpy.fmi3 import FMU3Model, FMU3Slave
 
 from cosim.errors import PlantError, SimulationError
 from cosim.interface import PlantInterface, Signal
+from cosim.plant_check import ResolvedRole, inspect_plant
 
 INTERFACES = ("cs", "me")
 
@@ -62,28 +63,18 @@ class FmuPlant:
         self.log = FmuLog()
         if kind not in INTERFACES:
             raise PlantError(f"unknown interface {kind!r}: use one of {', '.join(INTERFACES)}")
-        if not self.path.is_file():
-            raise PlantError(f"plant FMU {self.path} does not exist: check the path")
-        try:
-            md = read_model_description(str(self.path))
-        except Exception as e:  # FMPy raises bare Exceptions for a bad archive or XML
-            raise PlantError(f"cannot read {self.path.name} as an FMU: {e}") from e
+        report = inspect_plant(self.path, interface, kind)
+        if report.problems:
+            raise PlantError("; ".join(report.problems))
+        md = report.model_description
         self.model_description = md
         self.fmi_version = md.fmiVersion
-        if not (md.fmiVersion.startswith("2.") or md.fmiVersion.startswith("3.")):
-            raise PlantError(
-                f"{self.path.name} is FMI {md.fmiVersion}; only FMI 2 and 3 are supported")
         type_ = md.coSimulation if kind == "cs" else md.modelExchange
-        if type_ is None:
-            other = "me" if kind == "cs" else "cs"
-            raise PlantError(
-                f"{self.path.name} has no {'Co-Simulation' if kind == 'cs' else 'Model Exchange'} "
-                f"interface: run it with --interface {other}"
-            )
         variables = {v.name: v for v in md.modelVariables}
         self._variables = variables
-        self._in = _Port(interface.inputs().values(), variables, self.path.name)
-        self._out = _Port(interface.outputs().values(), variables, self.path.name)
+        roles = {r.role: r for r in report.roles}
+        self._in = _Port([roles[name] for name in interface.inputs()])
+        self._out = _Port([roles[name] for name in interface.outputs()])
         self._par_vrs, self._par_values = _parameter_refs(interface.parameters, variables,
                                                           self.path.name)
         cwd = os.getcwd()  # FMPy may leave the working directory changed if loading fails
@@ -163,13 +154,17 @@ class FmuPlant:
         """Hold inputs over [t, t + h], advance, and return the SI outputs at t + h."""
         self.time_s = t_s
         with self._fmi_errors("step"):
-            self._set(self._in.vrs, self._in.to_fmu(inputs_si))
+            self.set_inputs(inputs_si)
             if self.kind == "cs":
                 self.fmu.doStep(t_s, step_s)
             else:
                 self._integrate(t_s, t_s + step_s)
         self.time_s = t_s + step_s
         return self.outputs()
+
+    def set_inputs(self, inputs_si: np.ndarray) -> None:
+        """Voltage, rail velocity (and mass, where mapped) in SI."""
+        self._set(self._in.vrs, self._in.to_fmu(inputs_si))
 
     def outputs(self) -> np.ndarray:
         with self._fmi_errors("reading outputs"):
@@ -277,18 +272,10 @@ class _FmiErrors:
 class _Port:
     """Value references and SI conversion of a group of roles, resolved once."""
 
-    def __init__(self, signals, variables: dict, fmu_name: str) -> None:
-        signals = list(signals)
-        self.vrs = []
-        for s in signals:
-            if s.name not in variables:
-                raise PlantError(f"{fmu_name} has no variable {s.name!r}: check the plant map")
-            v = variables[s.name]
-            if v.type not in ("Real", "Float64"):
-                raise PlantError(f"{fmu_name}: variable {s.name!r} is {v.type}, not a real number")
-            self.vrs.append(v.valueReference)
-        self.scale = np.array([s.scale for s in signals])
-        self.offset = np.array([s.offset for s in signals])
+    def __init__(self, roles: list[ResolvedRole]) -> None:
+        self.vrs = [r.value_reference for r in roles]
+        self.scale = np.array([r.scale for r in roles])
+        self.offset = np.array([r.offset for r in roles])
 
     def to_fmu(self, si: np.ndarray) -> list[float]:
         return ((si[: len(self.vrs)] - self.offset) / self.scale).tolist()

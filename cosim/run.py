@@ -15,6 +15,7 @@ from cosim.interface import PlantInterface, own_plant_interface
 from cosim.master import Trajectory, simulate
 from cosim.metrics import compute_metrics, table_ii_checks, table_ii_limits
 from cosim.plant import INTERFACES, FmuPlant
+from cosim.plant_map import PlantMap, load_plant_map
 from cosim.scenarios import make_scenario
 from fmu.parameters import PAPER, PlantParameters
 
@@ -125,24 +126,61 @@ def run_on(
     )
 
 
+def mapped_plant(plant_map: str | Path, plant: str | Path | None = None,
+                 interface: str | None = None) -> tuple[PlantMap, str, LinearModel]:
+    """A plant map, the interface to run it by, and the linear model to design from."""
+    pm = load_plant_map(plant_map, fmu=plant)
+    kind = interface or pm.interface
+    source = pm.linear_model
+    if source == "auto":
+        from cosim.plant_check import inspect_plant
+
+        has_me = "me" in inspect_plant(pm.fmu, pm.plant, kind).interfaces
+        source = "matrices" if pm.matrices is not None else "fmu" if has_me else "analytic"
+    design = pm.design_parameters()
+    if source == "matrices":
+        model = pm.matrices
+    elif source == "fmu":
+        from cosim.linearise import linearise_fmu
+
+        model = linearise_fmu(pm.fmu, pm.plant, mass_kg=design.Ms if pm.plant.mass else None)
+    else:
+        model = paper_model(design)
+        model = LinearModel(model.A, model.Bu, model.Bd, model.C,
+                            source="analytic (paper's model with the map's [parameters])")
+    return pm, kind, model
+
+
 def run(
     plant: str | Path | None = None,
-    interface: str = "cs",
+    interface: str | None = None,
     rtol: float = 1e-10,
     out_dir: str | Path | None = None,
     plot: bool = True,
+    plant_map: str | Path | None = None,
     **options,
 ) -> RunResult:
     """Run one closed-loop co-simulation and, with out_dir, write its files there.
 
     plant: an FMU with the project's interface; default, the project's own (FMI 2) FMU.
-    interface: "cs" (Co-Simulation) or "me" (Model Exchange, integrated by CVode at rtol).
+    plant_map: a TOML plant map (see cosim.plant_map) for an FMU with other names, units or
+    conventions; `plant` then overrides the map's FMU. The gains come from the mapped plant's
+    own linear model.
+    interface: "cs" (Co-Simulation, default) or "me" (Model Exchange, CVode at rtol).
     options: those of `run_on` (controller, scenario, step_s, stop_s, start_s, voltage_limit
     — clip |V_coil − Vo| to Table II's 3·Io·Rc —, observer_gain, integral_weight,
     scenario_options, plant_parameters).
     """
-    with open_plant(plant, interface, rtol) as p:
+    if plant_map is not None:
+        pm, kind, model = mapped_plant(plant_map, plant, interface)
+        options = {"model": model, "design_parameters": pm.design_parameters(), **options}
+        opened = open_plant(pm.fmu, kind, rtol, plant_interface=pm.plant)
+    else:
+        opened = open_plant(plant, interface or "cs", rtol)
+    with opened as p:
         result = run_on(p, **options)
+    if plant_map is not None:
+        result.config["plant_map"] = _display_path(Path(plant_map))
     if out_dir is not None:
         from cosim.output import write_run
 

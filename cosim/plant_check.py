@@ -1,0 +1,151 @@
+"""Checking a plant FMU against the roles it must play, before anything runs.
+
+`inspect_plant` collects every problem (for `maglev-cosim check-plant`); `FmuPlant` uses the
+same code and refuses a plant with any problem, so a run and a check never disagree.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import fmpy
+from fmpy import read_model_description
+
+from cosim.errors import PlantError
+from cosim.interface import INPUT_ROLES, OUTPUT_ROLES, PlantInterface
+from cosim.units import role_conversion
+
+
+@dataclass(frozen=True)
+class ResolvedRole:
+    """A role's variable with its value reference and its affine map to SI."""
+
+    role: str
+    variable: str
+    value_reference: int | None
+    causality: str | None
+    unit: str | None
+    start: str | None
+    scale: float = 1.0  # SI = scale · FMU value + offset
+    offset: float = 0.0
+    problem: str | None = None
+
+
+@dataclass
+class PlantReport:
+    fmu: Path
+    fmi_version: str | None = None
+    interfaces: list[str] = field(default_factory=list)
+    roles: list[ResolvedRole] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
+    model_description: object = None
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def declared_unit(variable) -> str | None:
+    unit = getattr(variable, "unit", None)
+    if unit is None and getattr(variable, "declaredType", None) is not None:
+        unit = variable.declaredType.unit
+    return unit or None
+
+
+def _binary_problem(fmu: Path, md, kind: str) -> str | None:
+    type_ = md.coSimulation if kind == "cs" else md.modelExchange
+    if type_ is None:
+        return None
+    is2 = md.fmiVersion.startswith("2.")
+    folder = fmpy.platform if is2 else fmpy.platform_tuple
+    suffix = {"linux": ".so", "darwin": ".dylib", "windows": ".dll"}[fmpy.system]
+    wanted = f"binaries/{folder}/{type_.modelIdentifier}{suffix}"
+    with zipfile.ZipFile(fmu) as zf:
+        if wanted not in zf.namelist():
+            has_sources = any(n.startswith("sources/") for n in zf.namelist())
+            fix = (f"rebuild it for this platform (fmpy compile {fmu.name})" if has_sources
+                   else "export it for this platform from its tool")
+            return f"{fmu.name} has no binary for this platform ({wanted} is missing): {fix}"
+    return None
+
+
+def inspect_plant(fmu: str | Path, interface: PlantInterface, kind: str) -> PlantReport:
+    """Every problem with using `fmu` through `interface` by `kind` ("cs" or "me")."""
+    fmu = Path(fmu)
+    report = PlantReport(fmu=fmu)
+    if not fmu.is_file():
+        report.problems.append(f"plant FMU {fmu} does not exist: check the path")
+        return report
+    try:
+        md = read_model_description(str(fmu))
+    except Exception as e:  # FMPy raises bare Exceptions for a bad archive or XML
+        report.problems.append(f"cannot read {fmu.name} as an FMU: {e}")
+        return report
+    report.model_description = md
+    report.fmi_version = md.fmiVersion
+    report.interfaces = [name for name, t in (("cs", md.coSimulation), ("me", md.modelExchange))
+                         if t is not None]
+    if not md.fmiVersion.startswith(("2.", "3.")):
+        report.problems.append(
+            f"{fmu.name} is FMI {md.fmiVersion}; only FMI 2 and 3 are supported: export it "
+            "as FMI 2 or 3")
+    if kind not in report.interfaces:
+        names = {"cs": "Co-Simulation", "me": "Model Exchange"}
+        other = [i for i in report.interfaces if i != kind]
+        fix = f"run it with --interface {other[0]}" if other else "export it with one"
+        report.problems.append(f"{fmu.name} has no {names[kind]} interface: {fix}")
+    else:
+        binary = _binary_problem(fmu, md, kind)
+        if binary:
+            report.problems.append(binary)
+    variables = {v.name: v for v in md.modelVariables}
+    units = {u.name: u for u in md.unitDefinitions}
+    signals = {**interface.inputs(), **interface.outputs()}
+    for role in INPUT_ROLES + OUTPUT_ROLES:
+        if role not in signals:
+            continue
+        report.roles.append(_resolve(role, signals[role], variables, units, fmu.name))
+    report.problems += [r.problem for r in report.roles if r.problem]
+    for name in interface.parameters:
+        v = variables.get(name)
+        if v is None:
+            report.problems.append(f"{fmu.name} has no parameter {name!r}: check the "
+                                   "[parameters] of the plant map")
+        elif v.causality not in ("parameter", "input"):
+            report.problems.append(f"{fmu.name}: {name!r} is a {v.causality} variable, not a "
+                                   "parameter, and cannot be given a start value")
+    return report
+
+
+def _resolve(role: str, signal, variables: dict, units: dict, fmu_name: str) -> ResolvedRole:
+    v = variables.get(signal.name)
+    if v is None:
+        close = [n for n in variables if n.lower() == signal.name.lower()]
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        return ResolvedRole(role, signal.name, None, None, None, None, problem=(
+            f"{fmu_name} has no variable {signal.name!r} for the {role} role{hint}: "
+            "check the plant map"))
+    base = dict(role=role, variable=signal.name, value_reference=v.valueReference,
+                causality=v.causality, unit=declared_unit(v) or signal.unit, start=v.start)
+    wanted = "input" if role in INPUT_ROLES else "output"
+    if v.type not in ("Real", "Float64"):
+        return ResolvedRole(**base, problem=f"{fmu_name}: {signal.name!r} ({role}) is "
+                            f"{v.type}, not a real number")
+    if v.causality != wanted:
+        return ResolvedRole(**base, problem=(
+            f"{fmu_name}: {signal.name!r} has causality {v.causality!r}, but the {role} role "
+            f"needs an {wanted}: map an {wanted} variable"))
+    declared = declared_unit(v)
+    if declared and signal.unit and declared != signal.unit:
+        return ResolvedRole(**base, problem=(
+            f"{fmu_name}: {signal.name!r} declares unit {declared!r} but the map says "
+            f"{signal.unit!r}: remove the unit from the map (the declaration is used)"))
+    try:
+        conv = role_conversion(role, declared or signal.unit, units, signal.name)
+    except PlantError as e:
+        return ResolvedRole(**base, problem=f"{fmu_name}: {e}")
+    # SI = scale · (factor · value + unit offset) + offset
+    return ResolvedRole(**base, scale=signal.scale * conv.factor,
+                        offset=signal.scale * conv.offset + signal.offset)

@@ -1,0 +1,208 @@
+"""Plant maps: a TOML file that says which variable of someone else's FMU plays each role.
+
+    [plant]
+    fmu = "their_plant.fmu"        # relative to the map file
+    interface = "cs"               # or "me"
+    linear_model = "auto"          # auto | fmu | analytic | matrices (see below)
+    [inputs]
+    voltage = "V_in"               # absolute coil voltage
+    rail_velocity = "vr"
+    mass = "m_total"               # optional
+    [outputs]
+    gap = { name = "airgap", unit = "mm" }     # a name, or a table: name / scale / offset / unit
+    current = "i"
+    velocity = { name = "v_up", scale = -1.0 }
+    [operating_point]              # optional; else Go, Io, Vo of Table I (with [parameters])
+    gap = 0.015
+    current = 10.0
+    voltage = 100.0
+    [parameters]                   # optional start values set before initialisation
+    Rc = 10.0
+    [linear_model]                 # optional: x = [i, ż, gap − Go], u = V − Vo, d = ż_t
+    A = [[...], [...], [...]]
+    Bu = [...]
+    Bd = [...]
+
+linear_model: "fmu" linearises the FMU's Model Exchange interface numerically at the operating
+point; "analytic" uses the paper's model with [parameters]; "matrices" the [linear_model]
+table; "auto" (default) picks matrices if given, else fmu if the FMU has Model Exchange, else
+analytic.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import tomllib
+
+from controllers import LinearModel
+from cosim.errors import PlantError
+from cosim.interface import INPUT_ROLES, OUTPUT_ROLES, OperatingPoint, PlantInterface, Signal
+from cosim.plant import INTERFACES
+from fmu.parameters import PAPER, PlantParameters
+
+LINEAR_MODEL_SOURCES = ("auto", "fmu", "analytic", "matrices")
+SECTIONS = {
+    "plant": {"fmu", "interface", "linear_model"},
+    "inputs": set(INPUT_ROLES),
+    "outputs": set(OUTPUT_ROLES),
+    "operating_point": {"gap", "current", "voltage"},
+    "parameters": None,  # any FMU parameter name
+    "linear_model": {"A", "Bu", "Bd", "C"},
+}
+REQUIRED_ROLES = {"inputs": ("voltage", "rail_velocity"), "outputs": OUTPUT_ROLES}
+SIGNAL_KEYS = {"name", "scale", "offset", "unit"}
+
+
+@dataclass(frozen=True)
+class PlantMap:
+    path: Path
+    fmu: Path | None
+    interface: str
+    plant: PlantInterface
+    linear_model: str
+    matrices: LinearModel | None
+
+    def design_parameters(self) -> PlantParameters:
+        """Table I with the map's [parameters] that are Table I names (for 'analytic')."""
+        known = set(PAPER.as_dict())
+        return PAPER.with_values(**{k: v for k, v in self.plant.parameters.items() if k in known})
+
+
+class _Where:
+    """Finds the line of a key in the map, so a message can point at it."""
+
+    def __init__(self, path: Path, text: str) -> None:
+        self.path, self.lines = path, text.splitlines()
+
+    def __call__(self, section: str, key: str | None = None) -> str:
+        current = None
+        for number, line in enumerate(self.lines, 1):
+            header = re.match(r"\s*\[([^\]]+)\]", line)
+            if header:
+                current = header.group(1).strip()
+                if key is None and current == section:
+                    return f"{self.path.name}, line {number}"
+            elif current == section and key and re.match(rf"\s*\"?{re.escape(key)}\"?\s*=", line):
+                return f"{self.path.name}, line {number}"
+        return f"{self.path.name}, [{section}]"
+
+
+def load_plant_map(path: str | Path, fmu: str | Path | None = None) -> PlantMap:
+    """Read and check a plant map; `fmu` (e.g. from --plant) overrides [plant].fmu."""
+    path = Path(path)
+    if not path.is_file():
+        raise PlantError(f"plant map {path} does not exist: check the path")
+    text = path.read_text()
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise PlantError(f"{path.name} is not valid TOML: {e}") from None
+    where = _Where(path, text)
+    for section, value in data.items():
+        if section not in SECTIONS:
+            raise PlantError(f"{where(section)}: unknown section [{section}]; the map has "
+                             f"{', '.join(f'[{s}]' for s in SECTIONS)}")
+        if not isinstance(value, dict):
+            raise PlantError(f"{where(section)}: {section} must be a table ([{section}])")
+        allowed = SECTIONS[section]
+        for key in value:
+            if allowed is not None and key not in allowed:
+                kind = "role" if section in ("inputs", "outputs") else "key"
+                raise PlantError(f"{where(section, key)}: unknown {kind} {key!r} in "
+                                 f"[{section}]; known: {', '.join(sorted(allowed))}")
+
+    plant = data.get("plant", {})
+    interface = plant.get("interface", "cs")
+    if interface not in INTERFACES:
+        raise PlantError(f"{where('plant', 'interface')}: interface {interface!r} is not "
+                         f"one of {', '.join(INTERFACES)}")
+    source = plant.get("linear_model", "auto")
+    if source not in LINEAR_MODEL_SOURCES:
+        raise PlantError(f"{where('plant', 'linear_model')}: linear_model {source!r} is not "
+                         f"one of {', '.join(LINEAR_MODEL_SOURCES)}")
+    fmu_path = Path(fmu) if fmu is not None else (
+        (path.parent / plant["fmu"]).resolve() if "fmu" in plant else None)
+    if fmu_path is None:
+        raise PlantError(f"{where('plant')}: no FMU: set [plant] fmu = \"...\" (relative to "
+                         "the map) or pass --plant FMU")
+
+    signals: dict[str, Signal] = {}
+    for section in ("inputs", "outputs"):
+        table = data.get(section, {})
+        for role in REQUIRED_ROLES[section]:
+            if role not in table:
+                raise PlantError(f"{where(section)}: the {role} role is not mapped: add "
+                                 f"{role} = \"<variable name>\" to [{section}]")
+        for role, spec in table.items():
+            signals[role] = _signal(spec, where(section, role), role)
+
+    parameters = data.get("parameters", {})
+    for name, value in parameters.items():
+        if not isinstance(value, int | float) or isinstance(value, bool):
+            raise PlantError(f"{where('parameters', name)}: parameter {name} must be a number")
+    design = PAPER.with_values(**{k: float(v) for k, v in parameters.items()
+                                  if k in PAPER.as_dict()})
+    op = data.get("operating_point", {})
+    for key, value in op.items():
+        if not isinstance(value, int | float) or isinstance(value, bool):
+            raise PlantError(f"{where('operating_point', key)}: {key} must be a number (SI)")
+    operating_point = OperatingPoint(gap_m=float(op.get("gap", design.Go)),
+                                     current_A=float(op.get("current", design.Io)),
+                                     voltage_V=float(op.get("voltage", design.Vo)))
+    matrices = _matrices(data["linear_model"], where) if "linear_model" in data else None
+    if source == "matrices" and matrices is None:
+        raise PlantError(f"{where('plant', 'linear_model')}: linear_model = \"matrices\" "
+                         "needs a [linear_model] table with A, Bu and Bd")
+    plant_interface = PlantInterface(
+        voltage=signals["voltage"], rail_velocity=signals["rail_velocity"],
+        mass=signals.get("mass"), gap=signals["gap"], current=signals["current"],
+        velocity=signals["velocity"], operating_point=operating_point,
+        parameters={k: float(v) for k, v in parameters.items()},
+    )
+    return PlantMap(path=path, fmu=fmu_path, interface=interface, plant=plant_interface,
+                    linear_model=source, matrices=matrices)
+
+
+def _signal(spec, where: str, role: str) -> Signal:
+    if isinstance(spec, str):
+        return Signal(spec)
+    if not isinstance(spec, dict):
+        raise PlantError(f"{where}: the {role} role must be a variable name or a table "
+                         "{ name = ..., scale = ..., offset = ..., unit = ... }")
+    unknown = set(spec) - SIGNAL_KEYS
+    if unknown:
+        raise PlantError(f"{where}: unknown key(s) {', '.join(sorted(unknown))} for the {role} "
+                         f"role; a role table takes {', '.join(sorted(SIGNAL_KEYS))}")
+    if not isinstance(spec.get("name"), str):
+        raise PlantError(f"{where}: the {role} role needs name = \"<variable name>\"")
+    for key in ("scale", "offset"):
+        if key in spec and (not isinstance(spec[key], int | float) or isinstance(spec[key], bool)):
+            raise PlantError(f"{where}: {key} of the {role} role must be a number")
+    if spec.get("scale", 1.0) == 0:
+        raise PlantError(f"{where}: scale of the {role} role must not be zero")
+    unit = spec.get("unit")
+    if unit is not None and not isinstance(unit, str):
+        raise PlantError(f"{where}: unit of the {role} role must be a string such as \"mm\"")
+    return Signal(spec["name"], float(spec.get("scale", 1.0)), float(spec.get("offset", 0.0)),
+                  unit)
+
+
+def _matrices(table: dict, where) -> LinearModel:
+    shapes = {"A": (3, 3), "Bu": (3, 1), "Bd": (3, 1), "C": (1, 3)}
+    values = {}
+    for key, shape in shapes.items():
+        if key not in table:
+            if key == "C":
+                values[key] = np.array([[0.0, 0.0, 1.0]])  # y = gap deviation
+                continue
+            raise PlantError(f"{where('linear_model')}: [linear_model] needs {key}")
+        try:
+            values[key] = np.array(table[key], dtype=float).reshape(shape)
+        except (ValueError, TypeError):
+            raise PlantError(f"{where('linear_model', key)}: {key} must be numbers of shape "
+                             f"{shape[0]}×{shape[1]}") from None
+    return LinearModel(values["A"], values["Bu"], values["Bd"], values["C"], source="matrices")
