@@ -10,6 +10,7 @@ from pathlib import Path
 from controllers import CONTROLLERS
 from cosim.errors import ConfigError, CosimError
 from cosim.plant import INTERFACES
+from cosim.regress import cli as regress_cli
 from cosim.scenarios import SCENARIOS, MassRamp, RandomTrack, Track
 from fmu.builder import FmuBuildError
 
@@ -93,6 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
     chk.add_argument("--interface", choices=INTERFACES,
                      help="interface to check (default: the map's, else cs)")
 
+    regress_cli.add_parser(sub)
+
     bld = sub.add_parser("build-fmu", help="build the plant FMUs (FMI 2 and FMI 3) from C")
     bld.add_argument("--out", type=Path, help="output folder (default fmu/build/)")
     return parser
@@ -153,7 +156,7 @@ def _build_fmu(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     commands = {"run": _run, "reproduce": _reproduce, "check-plant": _check_plant,
-                "build-fmu": _build_fmu}
+                "regress": regress_cli.command, "build-fmu": _build_fmu}
     try:
         return commands[args.command](args)
     except (CosimError, FmuBuildError) as e:

@@ -1,0 +1,112 @@
+"""The regression table, as text for the terminal and as Markdown with a plot per failure."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from cosim.regress.compare import SignalCheck, align
+from cosim.regress.runner import CaseCheck
+
+HEADER = ("case", "signal", "worst error", "tolerance", "at t [s]", "result")
+
+
+def _number(value: float) -> str:
+    return "—" if math.isnan(value) else f"{value:.3g}"
+
+
+def rows(checks: list[CaseCheck]) -> list[tuple[str, ...]]:
+    """One row per signal (and one per case-level problem)."""
+    out = []
+    for check in checks:
+        name = check.case.name
+        out += [(name, "(case)", "—", "—", "—", f"FAIL: {p}") for p in check.problems]
+        if check.comparison.grid_problem:
+            out.append((name, "(time)", "—", "—", "—", f"FAIL: {check.comparison.grid_problem}"))
+        for s in check.comparison.signals:
+            verdict = "pass" if s.passed else "FAIL"
+            if s.note:
+                verdict += f": {s.note}"
+            elif not s.passed:
+                verdict += f" from t = {s.first_fail_s:.6g} s"
+            out.append((name, s.signal, _number(s.worst_error), _number(s.tolerance),
+                        _number(s.worst_time_s), verdict))
+    return out
+
+
+def text_table(checks: list[CaseCheck]) -> str:
+    """A fixed-width table for the terminal, and a last line counting failures."""
+    body = rows(checks)
+    widths = [max(len(r[i]) for r in [HEADER, *body]) for i in range(len(HEADER) - 1)]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r[:-1], widths, strict=True)) + "  " + r[-1]
+             for r in [HEADER, *body]]
+    if checks and checks[0].comparison.mode == "loose":
+        lines.append("(loose mode: worst error = fraction of samples outside the band)")
+    failed = [c.case.name for c in checks if not c.passed]
+    lines.append(f"{len(checks) - len(failed)} of {len(checks)} cases pass"
+                 + (f"; failing: {', '.join(failed)}" if failed else ""))
+    return "\n".join(lines)
+
+
+def write_markdown(checks: list[CaseCheck], path: Path) -> list[Path]:
+    """The table as Markdown, and beside it `<stem>_plots/` with one PNG per failing signal."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    mode = checks[0].comparison.mode if checks else "strict"
+    unit = "|result − reference|" if mode == "strict" else "fraction of samples outside the band"
+    lines = [f"# Regression report ({mode} comparison)", "",
+             f"Worst error: {unit}, at the sample where error/tolerance is largest.", "",
+             "| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+    lines += ["| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in rows(checks)]
+    failed = [c for c in checks if not c.passed]
+    lines += ["", f"{len(checks) - len(failed)} of {len(checks)} cases pass."]
+    written = [path]
+    plot_dir = path.parent / f"{path.stem}_plots"
+    for check in failed:
+        for s in check.comparison.failures:
+            png = _plot(check, s, plot_dir)
+            if png is not None:
+                lines += ["", f"## {check.case.name}: {s.signal}", "", s.describe(), "",
+                          f"![{check.case.name} {s.signal}]({png.relative_to(path.parent)})"]
+                written.append(png)
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return written
+
+
+def _plot(check: CaseCheck, s: SignalCheck, folder: Path) -> Path | None:
+    """Reference and result over time, and the error against its tolerance."""
+    result, reference = check.result, check.reference.data
+    if s.signal not in result.dtype.names or s.signal not in reference.dtype.names:
+        return None  # a missing column has nothing to draw
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    j, matched = align(result["time"], reference["time"])
+    t = reference["time"][matched]
+    ref = reference[s.signal][matched]
+    res = result[s.signal][j[matched]]
+    fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(8, 5.5))
+    top.plot(reference["time"], reference[s.signal], "k-", lw=1.5, label="reference")
+    top.plot(result["time"], result[s.signal], "C1--", lw=1, label="result")
+    top.set_ylabel(s.signal)
+    top.legend()
+    top.set_title(f"{check.case.name}: {s.signal}")
+    error = np.abs(res - ref)
+    bottom.semilogy(t, np.where(error > 0, error, np.nan), "C3-", lw=1, label="|error|")
+    tol = check.case.tolerances.get(s.signal)
+    if tol is not None:
+        allowed = tol.allowed(ref)
+        bottom.semilogy(t, allowed, "k:", lw=1, label="tolerance")
+        bottom.set_ylim(bottom=0.01 * allowed.min())  # exact samples (error 0) are not drawn
+    bottom.set_xlabel("time [s]")
+    bottom.set_ylabel("|result − reference|")
+    bottom.legend()
+    folder.mkdir(parents=True, exist_ok=True)
+    png = folder / f"{check.case.name}_{s.signal}.png"
+    fig.tight_layout()
+    fig.savefig(png, dpi=100)
+    plt.close(fig)
+    return png
