@@ -16,17 +16,20 @@ class PlantError(CosimError):
     """The plant FMU cannot be used: unreadable, incompatible, or missing a variable."""
 
 
-class PlantCrashed(CosimError):
-    """An isolated plant's process died (segfault, abort) during an FMI call."""
-
-
-class PlantTimeout(CosimError):
-    """An isolated plant did not answer an FMI call within its timeout."""
-
-
 class SimulationError(CosimError):
-    """The plant failed during a run (an FMI error status, contact with the rail, NaN)."""
+    """The plant failed during a run (an FMI error status, contact with the rail, NaN).
+
+    The master stops the run there and keeps every row reached.
+    """
 
     def __init__(self, message: str, time_s: float | None = None):
         super().__init__(message)
         self.time_s = time_s
+
+
+class PlantCrashed(SimulationError):
+    """An isolated plant's process died (segfault, abort) during an FMI call."""
+
+
+class PlantTimeout(SimulationError):
+    """An isolated plant did not answer an FMI call within its timeout."""

@@ -1,0 +1,122 @@
+"""Hostile or broken FMU archives are refused with one clear message, before extraction."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import pytest
+from faults import FAULT_INTERFACE, archives, fault_fmus_in
+from fmpy import extract
+
+from cosim import archive
+from cosim.archive import check_fmu_archive, safe_extract
+from cosim.errors import PlantError
+from cosim.plant import FmuPlant
+
+
+@pytest.fixture(scope="module")
+def good(tmp_path_factory) -> Path:
+    return fault_fmus_in(tmp_path_factory.getbasetemp()).fmu
+
+
+@pytest.mark.parametrize(
+    "make,expected",
+    [
+        (archives.not_a_zip, "is not a readable FMU (an FMU is a ZIP archive"),
+        (archives.truncated, "is not a readable FMU"),
+        (archives.absolute_entry, "entry '/tmp/maglev-evil.txt' would be written outside"),
+        (archives.dotdot_entry, "entry 'binaries/../../maglev-evil.txt' would be written outside"),
+        (archives.symlink_entry, "entry 'resources/passwd' is a symbolic link"),
+        (archives.zip_bomb, "entry 'resources/zeros.bin' unpacks"),
+        (archives.no_description, "has no modelDescription.xml at its top level"),
+        (archives.invalid_xml, "modelDescription.xml is not well-formed XML"),
+        (archives.wrong_root, "has root element <html>, not <fmiModelDescription>"),
+        (archives.entity_expansion, "declares a DTD or entities"),
+        (archives.other_platform_only, "has no binary for this platform "
+         "(binaries/linux64/MaglevFaults.so); it has binaries for win64"),
+    ],
+    ids=lambda v: v.__name__ if callable(v) else "",
+)
+def test_bad_archive_is_refused_with_one_message(good, tmp_path, make, expected):
+    bad = make(good, tmp_path / "Bad.fmu")
+    with pytest.raises(PlantError) as e:
+        check_fmu_archive(bad)
+    message = str(e.value)
+    assert message.startswith("Bad.fmu")
+    assert expected in message
+    assert "\n" not in message  # one line, for the CLI
+
+
+def test_source_only_fmu_says_how_to_compile_it(good, tmp_path):
+    with pytest.raises(PlantError, match=r"it has no binaries; it has sources/: compile them "
+                                         r"with `fmpy compile Bad.fmu`"):
+        check_fmu_archive(archives.no_binary(good, tmp_path / "Bad.fmu"))
+
+
+@pytest.mark.parametrize("version", ["1.0", "4.0", ""])
+def test_unsupported_fmi_version_is_named(good, tmp_path, version):
+    bad = archives.fmi_version(good, tmp_path / "Bad.fmu", version)
+    with pytest.raises(PlantError, match=f"Bad.fmu is FMI {version or '.no fmiVersion.'}; only "
+                                         "FMI 2 and 3 are supported"):
+        check_fmu_archive(bad)
+
+
+def test_missing_interface_points_to_the_other(good):
+    with pytest.raises(PlantError, match="MaglevFaults.fmu has no Model Exchange interface: "
+                                         "run it with --interface cs"):
+        check_fmu_archive(good, kind="me")
+
+
+def test_absolute_size_cap_catches_an_incompressible_archive(good, tmp_path, monkeypatch):
+    # random bytes have a ratio of ~1, so only the total cap applies; lowered to keep it small
+    monkeypatch.setattr(archive, "MAX_UNPACKED_BYTES", 1 << 20)
+    bad = archives.incompressible(good, tmp_path / "Bad.fmu", 2 << 20)
+    with pytest.raises(PlantError, match="Bad.fmu unpacks to more than 1 MiB"):
+        check_fmu_archive(bad)
+    with pytest.raises(PlantError, match="unpacks to more than 1 MiB"):
+        safe_extract(bad)
+
+
+def test_the_projects_fmus_and_the_fault_fmu_pass(fmus, good):
+    for version in (2, 3):
+        for kind in ("cs", "me"):
+            check_fmu_archive(fmus.for_version(version), kind)
+    check_fmu_archive(good)
+
+
+def test_safe_extract_gives_a_fresh_folder_that_fmu_plant_can_run(good):
+    a, b = safe_extract(good), safe_extract(good)
+    assert a != b
+    assert (a / "binaries" / "linux64" / "MaglevFaults.so").stat().st_size > 1000
+    assert sorted(p.relative_to(a) for p in a.rglob("*")) == sorted(
+        p.relative_to(b) for p in b.rglob("*"))
+
+
+def test_safe_extract_writes_nothing_for_a_hostile_archive(good, tmp_path, monkeypatch):
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
+    bad = archives.dotdot_entry(good, tmp_path / "Bad.fmu")
+    with pytest.raises(PlantError, match="outside the extraction folder"):
+        safe_extract(bad)
+    assert list(temp.iterdir()) == []
+    assert not (tmp_path / "maglev-evil.txt").exists()
+
+
+def test_fmpy_extract_keeps_dotdot_entries_inside_its_folder(good, tmp_path):
+    # Why check_fmu_archive is a gate and not a patch over a hole: FMPy (through zipfile)
+    # already drops '..' components, so the entry lands inside, renamed.
+    bad = archives.dotdot_entry(good, tmp_path / "Bad.fmu")
+    unzipdir = tmp_path / "x" / "y"
+    extract(bad, unzipdir)
+    assert not (tmp_path / "x" / "maglev-evil.txt").exists()
+    assert not (tmp_path / "maglev-evil.txt").exists()
+    assert (unzipdir / "binaries" / "maglev-evil.txt").read_bytes() == b"pwned"
+
+
+def test_fmu_plant_reports_a_truncated_archive_as_plant_error(good, tmp_path):
+    # already today: FmuPlant turns FMPy's bare exception into a PlantError naming the file
+    bad = archives.truncated(good, tmp_path / "Bad.fmu")
+    with pytest.raises(PlantError, match="cannot read Bad.fmu as an FMU"):
+        FmuPlant(bad, FAULT_INTERFACE)

@@ -1,0 +1,193 @@
+"""Whole runs on misbehaving plants: the run stops with a clear message and keeps every row
+reached; two instances of one FMU do not interfere; no CLI option ends in a traceback."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+
+import numpy as np
+import pytest
+from faults import FAULT_INTERFACE, fault_fmus_in, fault_parameters
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from cosim.cli import main
+from cosim.interface import own_plant_interface
+from cosim.isolated import IsolatedPlant
+from cosim.plant import FmuPlant
+from cosim.run import run_on
+from fmu.parameters import PAPER
+
+STEP_S = 1e-3
+FAULT_S = 0.05
+ROWS_TO_FAULT = round(FAULT_S / STEP_S) + 1  # t = 0 … FAULT_S: the step from FAULT_S fails
+INTEGRATION = "needs plant.py integration"
+
+
+@pytest.fixture(scope="module")
+def faulty(tmp_path_factory):
+    return fault_fmus_in(tmp_path_factory.getbasetemp())
+
+
+def run_fault(path, fault: str, isolated: bool = True, stop_s: float = 0.1, **fault_options):
+    plant = (IsolatedPlant(path, FAULT_INTERFACE, timeout_s=2.0) if isolated
+             else FmuPlant(path, FAULT_INTERFACE))
+    with plant:
+        result = run_on(plant, controller="dobc", scenario="none", step_s=STEP_S, stop_s=stop_s,
+                        plant_parameters=fault_parameters(fault, FAULT_S, **fault_options))
+        return result, plant.log.messages
+
+
+def assert_stopped_at_the_fault(result, rows: int = ROWS_TO_FAULT) -> None:
+    assert result.status == "error"
+    assert len(result.trajectory.data) == rows
+    assert result.trajectory["time"][-1] == pytest.approx((rows - 1) * STEP_S, abs=1e-12)
+    # the plant held its equilibrium up to there, so the loop was quiet: no spurious NaN rows
+    assert np.isfinite(result.trajectory.data).all()
+    assert np.abs(result.trajectory["u_coil"]).max() < 1e-9
+
+
+@pytest.mark.parametrize("isolated", [True, False], ids=["isolated", "in-process"])
+@pytest.mark.parametrize("fault", ["error", "fatal"])
+def test_error_status_stops_the_run_with_the_fmu_log(faulty, fault, isolated):
+    result, _ = run_fault(faulty.fmu, fault, isolated)
+    assert_stopped_at_the_fault(result)
+    assert result.message.startswith(f"MaglevFaults.fmu: fmi2DoStep returned an error during "
+                                     f"step at t = {FAULT_S} s; the FMU said:")
+    assert f"[{fault.title()}] fmi2DoStep returns {fault.title()} at t = {FAULT_S} s" in (
+        result.message)
+
+
+@pytest.mark.parametrize("isolated", [True, False], ids=["isolated", "in-process"])
+def test_nan_output_stops_the_run_at_the_first_non_finite_row(faulty, isolated):
+    result, _ = run_fault(faulty.fmu, "nan", isolated)
+    assert_stopped_at_the_fault(result)
+    assert f"non-finite at t = {FAULT_S + STEP_S:.6g} s" in result.message
+
+
+def test_warning_status_is_logged_and_the_run_goes_on(faulty):
+    result, log = run_fault(faulty.fmu, "warning", isolated=True)
+    assert result.ok, result.message
+    assert len(result.trajectory.data) == round(0.1 / STEP_S) + 1
+    assert f"[Warning] fmi2DoStep returns Warning at t = {FAULT_S} s (injected)" in log
+
+
+@pytest.mark.parametrize("fault,expected", [("segfault", "SIGSEGV"), ("abort", "SIGABRT"),
+                                            ("hang", "no answer from step (fmi2DoStep)")])
+def test_a_crash_or_hang_keeps_the_rows_reached(faulty, fault, expected):
+    result, _ = run_fault(faulty.fmu, fault, isolated=True)
+    assert_stopped_at_the_fault(result)
+    assert expected in result.message
+    assert f"t = {FAULT_S} s" in result.message
+
+
+@pytest.mark.xfail(reason=INTEGRATION, strict=True)
+def test_a_discarded_step_is_retried_in_smaller_steps(faulty):
+    # doStep discards any step longer than 0.3 ms from FAULT_S on: halving 1 ms twice (0.25 ms)
+    # gets through, so the run completes on the communication grid
+    result, log = run_fault(faulty.fmu, "discard", isolated=False, discard_max_step_s=0.3e-3)
+    assert result.ok, result.message
+    assert len(result.trajectory.data) == round(0.1 / STEP_S) + 1
+    assert any("[Discard]" in line for line in log)
+
+
+@pytest.mark.xfail(reason=INTEGRATION, strict=True)
+def test_a_step_discarded_at_every_size_gives_up_at_the_limit(faulty):
+    result, _ = run_fault(faulty.fmu, "discard", isolated=False)
+    assert_stopped_at_the_fault(result)
+    assert (f"MaglevFaults.fmu: fmi2DoStep discarded the step at t = {FAULT_S} s even when "
+            "split to h = ") in result.message
+
+
+@pytest.mark.xfail(reason=INTEGRATION, strict=True)
+def test_a_nan_output_is_named_by_variable_fmu_and_time(faulty):
+    result, _ = run_fault(faulty.fmu, "nan", isolated=False)
+    assert (f"MaglevFaults.fmu: output G (gap) is nan at t = {FAULT_S + STEP_S:.6g} s"
+            in result.message)
+
+
+# -- two instances of one FMU in one process -------------------------------------------------
+
+@pytest.mark.parametrize("version,kind", [(2, "cs"), (2, "me"), (3, "cs")])
+def test_two_instances_interleaved_match_their_solo_runs(fmus, version, kind):
+    path, interface = fmus.for_version(version), own_plant_interface(PAPER)
+    steps = 200
+    inputs = [np.array([PAPER.Vo + dv, 0.0, PAPER.Ms]) for dv in (+8.0, -8.0)]
+
+    def solo(u):
+        with FmuPlant(path, interface, kind=kind) as p:
+            p.start(0.0, u)
+            return np.array([p.step(k * STEP_S, STEP_S, u) for k in range(steps)])
+
+    references = [solo(u) for u in inputs]
+    with FmuPlant(path, interface, kind=kind, instance_name="a") as a, \
+            FmuPlant(path, interface, kind=kind, instance_name="b") as b:
+        plants = (a, b)
+        for p, u in zip(plants, inputs, strict=True):
+            p.start(0.0, u)
+        together = [[], []]
+        for k in range(steps):
+            for i, (p, u) in enumerate(zip(plants, inputs, strict=True)):
+                together[i].append(p.step(k * STEP_S, STEP_S, u))
+    for ref, got in zip(references, together, strict=True):
+        np.testing.assert_array_equal(np.array(got), ref)  # no shared state: bit for bit
+    assert abs(references[0][-1, 1] - references[1][-1, 1]) > 0.1  # the two runs differ
+
+
+# -- the CLI under random options ------------------------------------------------------------
+
+NUMBERS = st.sampled_from(["0", "-1", "1e-3", "0.5", "2", "nan", "abc", "1e3", ""])
+OPTION_VALUES = {
+    "--controller": st.sampled_from(["dobc", "lqr", "lqri", "pid"]),
+    "--scenario": st.sampled_from(["track", "load", "random", "none", "hill"]),
+    "--interface": st.sampled_from(["cs", "me", "xx"]),
+    "--step": st.sampled_from(["1e-3", "2e-3", "5e-3", "0", "-1e-3", "0.003", "x"]),
+    "--start": st.sampled_from(["0", "0.01", "0.02", "nan"]),
+    "--rtol": st.sampled_from(["1e-8", "1e-10", "0", "2", "-1"]),
+    "--observer-gain": NUMBERS,
+    "--integral-weight": NUMBERS,
+    "--mass-kg": NUMBERS,
+    "--speed-m-s": NUMBERS,
+    "--gradient": NUMBERS,
+    "--roughness-m": st.sampled_from(["1e-3", "0", "-1e-3", "nan"]),
+    "--seed": st.sampled_from(["0", "7", "1.5", "x"]),
+}
+FLAGS = ["--voltage-limit", "--no-plot"]
+
+
+@st.composite
+def run_arguments(draw) -> list[str]:
+    args = ["run", "--stop", draw(st.sampled_from(["0.01", "0.02", "0", "-1", "0.0105", "x"]))]
+    for option in draw(st.lists(st.sampled_from(sorted(OPTION_VALUES)), max_size=5,
+                                unique=True)):
+        args += [option, draw(OPTION_VALUES[option])]
+    args += draw(st.lists(st.sampled_from(FLAGS), unique=True))
+    return args
+
+
+@settings(max_examples=30, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(args=run_arguments())
+def test_every_cli_outcome_is_an_exit_code_not_a_traceback(tmp_path, args):
+    stderr = io.StringIO()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(stderr):
+        try:
+            code = main([*args, "--out", str(tmp_path / "run"), "--no-plot"])
+        except SystemExit as e:  # argparse
+            code = e.code
+    assert code in (0, 1, 2), (args, code)
+    assert "Traceback" not in stderr.getvalue()
+
+
+@pytest.mark.xfail(reason="needs cli.py/master.py validation: the number of steps and the "
+                   "seed are not checked before use", strict=True)
+@pytest.mark.parametrize("args", [["--stop", "inf"], ["--stop", "1e308"],
+                                  ["--step", "1e-300", "--stop", "0.01"],
+                                  ["--stop", "0.01", "--scenario", "random", "--seed", "-5"]])
+def test_extreme_cli_values_are_config_errors(tmp_path, args):
+    stderr = io.StringIO()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(stderr):
+        code = main(["run", *args, "--out", str(tmp_path / "run"), "--no-plot"])
+    assert code == 2
+    assert len(stderr.getvalue().strip().splitlines()) == 1

@@ -1,0 +1,158 @@
+"""IsolatedPlant: the FMU in a child process; a crash or hang there is an error here, not the end
+of the master."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+import pytest
+from faults import CRASH_IN_INSTANTIATE, FAULT_INTERFACE, fault_fmus_in, fault_parameters
+
+from cosim.errors import PlantCrashed, PlantError, PlantTimeout, SimulationError
+from cosim.interface import Signal, own_plant_interface
+from cosim.isolated import IsolatedPlant, measure_step_cost
+from cosim.plant import FmuPlant
+from cosim.run import run_on
+from fmu.parameters import PAPER
+
+HOLD = np.array([100.0, 0.0, 1000.0])  # the inputs of the equilibrium the fault FMU holds
+STEP_S = 1e-3
+FAULT_S = 0.05
+
+
+@pytest.fixture(scope="module")
+def faulty(tmp_path_factory):
+    return fault_fmus_in(tmp_path_factory.getbasetemp())
+
+
+def drive(plant, fault: str, call: str = "doStep", steps: int = 100) -> None:
+    """Start with the fault armed at FAULT_S and step until something gives."""
+    plant.start(0.0, HOLD, fault_parameters(fault, FAULT_S, call))
+    for k in range(steps):
+        plant.step(k * STEP_S, STEP_S, HOLD)
+
+
+@pytest.mark.parametrize("kind", ["cs", "me"])
+def test_isolated_run_is_identical_to_the_in_process_run(fmus, kind):
+    options = dict(controller="dobc", scenario="track", stop_s=0.3, start_s=0.0)
+    interface = own_plant_interface(PAPER)
+    with FmuPlant(fmus.fmi2, interface, kind=kind) as p:
+        solo = run_on(p, **options)
+    with IsolatedPlant(fmus.fmi2, interface, kind=kind) as p:
+        isolated = run_on(p, **options)
+        assert p.alive
+    assert isolated.ok, isolated.message
+    # the same doubles go through the pipe unchanged, and the same FMU computes: bit for bit
+    np.testing.assert_array_equal(isolated.trajectory.data, solo.trajectory.data)
+    assert not p.alive  # closed and reaped
+
+
+@pytest.mark.parametrize(
+    "fault,how",
+    [("segfault", "was killed by SIGSEGV (Segmentation fault)"),
+     ("abort", "was killed by SIGABRT (Aborted)"),
+     ("exit", "exited with status 3")],
+)
+def test_a_dying_fmu_is_plant_crashed_naming_fmu_call_and_time(faulty, fault, how):
+    plant = IsolatedPlant(faulty.fmu, FAULT_INTERFACE)
+    with pytest.raises(PlantCrashed) as e:
+        drive(plant, fault)
+    message = str(e.value)
+    assert message.startswith(f"MaglevFaults.fmu: the plant process {how} during step "
+                              f"(fmi2DoStep) at t = {FAULT_S} s; the master is unaffected")
+    # the FMU's last log line, written just before the fault, survives the crash
+    assert f"injected fault {fault} in fmi2DoStep at t = {FAULT_S} s" in message
+    assert e.value.time_s == pytest.approx(FAULT_S, abs=1e-12)
+    assert not plant.alive  # reaped, not a zombie
+    with pytest.raises(PlantCrashed, match="no longer running"):
+        plant.step(FAULT_S, STEP_S, HOLD)
+    plant.close()  # closing a dead plant is quiet
+    # the master goes on: a fresh instance of the same FMU runs
+    with IsolatedPlant(faulty.fmu, FAULT_INTERFACE) as again:
+        again.start(0.0, HOLD)
+        np.testing.assert_array_equal(again.step(0.0, STEP_S, HOLD), [0.015, 10.0, 0.0])
+
+
+def test_a_hanging_step_is_plant_timeout_and_the_child_is_killed(faulty):
+    plant = IsolatedPlant(faulty.fmu, FAULT_INTERFACE, timeout_s=1.0)
+    started = time.monotonic()
+    with pytest.raises(PlantTimeout) as e:
+        drive(plant, "hang")
+    elapsed = time.monotonic() - started
+    assert str(e.value).startswith(f"MaglevFaults.fmu: no answer from step (fmi2DoStep) at "
+                                   f"t = {FAULT_S} s within 1 s; the plant process was killed")
+    assert elapsed < 1.0 + 10.0  # the timeout plus the 50 harmless steps and the kill, not more
+    assert not plant.alive
+    plant.close()
+
+
+def test_a_hang_in_initialisation_names_the_call(faulty):
+    plant = IsolatedPlant(faulty.fmu, FAULT_INTERFACE, timeout_s=1.0)
+    with pytest.raises(PlantTimeout, match=r"no answer from initialisation "
+                       r"\(fmi2EnterInitializationMode, fmi2ExitInitializationMode\) at "
+                       r"t = 0 s within 1 s"):
+        drive(plant, "hang", call="exitInitializationMode")
+    plant.close()
+
+
+def test_a_crash_while_loading_is_plant_crashed(faulty):
+    with pytest.raises(PlantCrashed, match=r"^MaglevFaults.fmu: the plant process was killed by "
+                       r"SIGSEGV \(Segmentation fault\) during loading \(extract, load the "
+                       r"library, Instantiate\); the master is unaffected$"):
+        IsolatedPlant(faulty.fmu, FAULT_INTERFACE, instance_name=CRASH_IN_INSTANTIATE)
+
+
+@pytest.mark.parametrize("fault", ["error", "fatal"])
+def test_an_fmi_error_comes_back_as_the_same_simulation_error(faulty, fault):
+    with FmuPlant(faulty.fmu, FAULT_INTERFACE) as p, pytest.raises(SimulationError) as local:
+        drive(p, fault)
+    with IsolatedPlant(faulty.fmu, FAULT_INTERFACE) as p, pytest.raises(SimulationError) as iso:
+        drive(p, fault)
+    assert type(iso.value) is SimulationError
+    assert str(iso.value) == str(local.value)
+    assert iso.value.time_s == local.value.time_s == pytest.approx(FAULT_S, abs=1e-12)
+    assert f"fmi2DoStep returns {fault.title()} at t = {FAULT_S} s" in str(iso.value)
+
+
+def test_a_plant_error_in_the_child_is_the_same_plant_error(faulty, tmp_path):
+    wrong = FAULT_INTERFACE.__class__(**{**FAULT_INTERFACE.__dict__, "gap": Signal("gap_mm")})
+    for args in [(tmp_path / "missing.fmu", FAULT_INTERFACE), (faulty.fmu, wrong)]:
+        with pytest.raises(PlantError) as local:
+            FmuPlant(*args)
+        with pytest.raises(PlantError) as iso:
+            IsolatedPlant(*args)
+        assert type(iso.value) is PlantError
+        assert str(iso.value) == str(local.value)
+
+
+def test_a_library_that_fails_to_load_leaves_the_working_folder_alone(faulty):
+    cwd = os.getcwd()
+    for cls in (FmuPlant, IsolatedPlant):
+        with pytest.raises(PlantError, match=r"cannot load BadLibrary.fmu: Failed to load shared "
+                                             r"library .*MaglevFaults.so"):
+            cls(faulty.bad_library, FAULT_INTERFACE)
+        assert os.getcwd() == cwd, cls.__name__
+
+
+def test_reset_reuses_the_child_for_another_run(fmus):
+    interface = own_plant_interface(PAPER)
+    u = np.array([PAPER.Vo + 5.0, 0.0, PAPER.Ms])  # off equilibrium, so the state moves
+    with IsolatedPlant(fmus.fmi2, interface) as p:
+        pid = p.pid
+        runs = []
+        for _ in range(2):
+            p.start(0.0, u)
+            runs.append([p.step(k * STEP_S, STEP_S, u) for k in range(20)])
+            p.reset()
+        assert p.pid == pid
+    np.testing.assert_array_equal(runs[0], runs[1])
+    assert runs[0][-1][1] > PAPER.Io  # more voltage, more current: the run did something
+
+
+def test_isolation_costs_well_under_a_millisecond_per_step(fmus):
+    cost = measure_step_cost(fmus.fmi2, own_plant_interface(PAPER), steps=500)
+    # measured ~30-60 us on a 2-core machine; 1 ms leaves room for a loaded test machine and
+    # still fails if the channel went back to pickling objects or polling with sleeps
+    assert cost["overhead_s"] < 1e-3, cost
