@@ -83,6 +83,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, help="output folder "
                      "(default results/run-<scenario>-<controller>/)")
     run.add_argument("--no-plot", action="store_true", help="skip the PNG figures")
+    run.add_argument("--isolate", action="store_true", default=None,
+                     help="run the FMU in a child process: a crash or hang stops the run, "
+                     "not maglev-cosim")
+    run.add_argument("--timeout", type=positive_float, metavar="S",
+                     help="with --isolate: the longest one FMI call may take (default 10 s)")
     _add_scenario_options(run)
 
     rep = sub.add_parser("reproduce", help="the paper's figures 2-5 and a comparison table")
@@ -114,7 +119,8 @@ def _run(args: argparse.Namespace) -> int:
                  start_s=args.start, stop_s=args.stop,
                  rtol=args.rtol, voltage_limit=args.voltage_limit,
                  observer_gain=args.observer_gain, integral_weight=args.integral_weight,
-                 scenario_options=_scenario_options(args), out_dir=out, plot=not args.no_plot)
+                 scenario_options=_scenario_options(args), out_dir=out, plot=not args.no_plot,
+                 isolate=args.isolate, timeout_s=args.timeout)
     m = result.metrics
     checks = "; ".join(f"{k} {'pass' if c['pass'] else 'FAIL'}" for k, c in result.table_ii.items())
     print(f"{result.status}: peak gap deviation {m['peak_gap_dev_m'] * 1e3:.3f} mm, "

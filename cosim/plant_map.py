@@ -4,6 +4,8 @@
     fmu = "their_plant.fmu"        # relative to the map file
     interface = "cs"               # or "me"
     linear_model = "auto"          # auto | fmu | analytic | matrices (see below)
+    isolate = false                # true: run the FMU in a child process (crash isolation)
+    timeout_s = 10.0               # with isolate: the longest one FMI call may take
     [inputs]
     voltage = "V_in"               # absolute coil voltage
     rail_velocity = "vr"
@@ -46,7 +48,7 @@ from fmu.parameters import PAPER, PlantParameters
 
 LINEAR_MODEL_SOURCES = ("auto", "fmu", "analytic", "matrices")
 SECTIONS = {
-    "plant": {"fmu", "interface", "linear_model"},
+    "plant": {"fmu", "interface", "linear_model", "isolate", "timeout_s"},
     "inputs": set(INPUT_ROLES),
     "outputs": set(OUTPUT_ROLES),
     "operating_point": {"gap", "current", "voltage"},
@@ -65,6 +67,8 @@ class PlantMap:
     plant: PlantInterface
     linear_model: str
     matrices: LinearModel | None
+    isolate: bool = False
+    timeout_s: float | None = None
 
     def design_parameters(self) -> PlantParameters:
         """Table I with the map's [parameters] that are Table I names (for 'analytic')."""
@@ -124,6 +128,14 @@ def load_plant_map(path: str | Path, fmu: str | Path | None = None) -> PlantMap:
     if source not in LINEAR_MODEL_SOURCES:
         raise PlantError(f"{where('plant', 'linear_model')}: linear_model {source!r} is not "
                          f"one of {', '.join(LINEAR_MODEL_SOURCES)}")
+    isolate = plant.get("isolate", False)
+    if not isinstance(isolate, bool):
+        raise PlantError(f"{where('plant', 'isolate')}: isolate must be true or false")
+    timeout_s = plant.get("timeout_s")
+    if timeout_s is not None and (isinstance(timeout_s, bool)
+                                  or not isinstance(timeout_s, int | float) or timeout_s <= 0):
+        raise PlantError(f"{where('plant', 'timeout_s')}: timeout_s must be a positive number "
+                         "of seconds")
     fmu_path = Path(fmu) if fmu is not None else (
         (path.parent / plant["fmu"]).resolve() if "fmu" in plant else None)
     if fmu_path is None:
@@ -164,7 +176,8 @@ def load_plant_map(path: str | Path, fmu: str | Path | None = None) -> PlantMap:
         parameters={k: float(v) for k, v in parameters.items()},
     )
     return PlantMap(path=path, fmu=fmu_path, interface=interface, plant=plant_interface,
-                    linear_model=source, matrices=matrices)
+                    linear_model=source, matrices=matrices, isolate=isolate,
+                    timeout_s=None if timeout_s is None else float(timeout_s))
 
 
 def _signal(spec, where: str, role: str) -> Signal:

@@ -60,8 +60,13 @@ def _display_path(path: Path) -> str:
 def open_plant(
     plant: str | Path | None = None, interface: str = "cs", rtol: float = 1e-10,
     plant_interface: PlantInterface | None = None, instance_name: str = "plant",
+    isolate: bool = False, timeout_s: float | None = None,
 ) -> FmuPlant:
-    """The plant FMU (default: the project's own, FMI 2), ready for `run_on`."""
+    """The plant FMU (default: the project's own, FMI 2), ready for `run_on`.
+
+    isolate: run the FMU in a child process (cosim.isolated), so that a crash or hang in it
+    becomes PlantCrashed / PlantTimeout (after timeout_s per call) instead of killing the master.
+    """
     if interface not in INTERFACES:
         raise ConfigError(f"unknown interface {interface!r}: choose one of {', '.join(INTERFACES)}")
     if not 0 < rtol < 1:
@@ -70,8 +75,16 @@ def open_plant(
         from fmu import ensure_fmus
 
         plant = ensure_fmus().fmi2
-    return FmuPlant(plant, plant_interface or own_plant_interface(PAPER), kind=interface,
-                    rtol=rtol, instance_name=instance_name)
+    plant_interface = plant_interface or own_plant_interface(PAPER)
+    if isolate or timeout_s is not None:
+        from cosim.isolated import DEFAULT_TIMEOUT_S, IsolatedPlant
+
+        if timeout_s is not None and not timeout_s > 0:
+            raise ConfigError(f"timeout must be positive, got {timeout_s} s")
+        return IsolatedPlant(plant, plant_interface, kind=interface, rtol=rtol,
+                             instance_name=instance_name, timeout_s=timeout_s or DEFAULT_TIMEOUT_S)
+    return FmuPlant(plant, plant_interface, kind=interface, rtol=rtol,
+                    instance_name=instance_name)
 
 
 def run_on(
@@ -158,6 +171,8 @@ def run(
     out_dir: str | Path | None = None,
     plot: bool = True,
     plant_map: str | Path | None = None,
+    isolate: bool | None = None,
+    timeout_s: float | None = None,
     **options,
 ) -> RunResult:
     """Run one closed-loop co-simulation and, with out_dir, write its files there.
@@ -170,13 +185,18 @@ def run(
     options: those of `run_on` (controller, scenario, step_s, stop_s, start_s, voltage_limit
     — clip |V_coil − Vo| to Table II's 3·Io·Rc —, observer_gain, integral_weight,
     scenario_options, plant_parameters).
+    isolate / timeout_s: run the FMU in a child process (see open_plant); a map's
+    [plant] isolate = true asks for it too.
     """
     if plant_map is not None:
         pm, kind, model = mapped_plant(plant_map, plant, interface)
         options = {"model": model, "design_parameters": pm.design_parameters(), **options}
-        opened = open_plant(pm.fmu, kind, rtol, plant_interface=pm.plant)
+        opened = open_plant(pm.fmu, kind, rtol, plant_interface=pm.plant,
+                            isolate=pm.isolate if isolate is None else isolate,
+                            timeout_s=timeout_s if timeout_s is not None else pm.timeout_s)
     else:
-        opened = open_plant(plant, interface or "cs", rtol)
+        opened = open_plant(plant, interface or "cs", rtol, isolate=bool(isolate),
+                            timeout_s=timeout_s)
     with opened as p:
         result = run_on(p, **options)
     if plant_map is not None:

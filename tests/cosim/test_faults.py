@@ -191,3 +191,41 @@ def test_extreme_cli_values_are_config_errors(tmp_path, args):
         code = main(["run", *args, "--out", str(tmp_path / "run"), "--no-plot"])
     assert code == 2
     assert len(stderr.getvalue().strip().splitlines()) == 1
+
+
+# -- the user's view: the CLI with --isolate and a plant map ---------------------------------
+
+@pytest.mark.parametrize("how", ["flag", "map"])
+def test_cli_isolated_crash_exits_1_and_keeps_a_truncated_result(faulty, tmp_path, how):
+    import json
+    import subprocess
+    import sys
+
+    parameters = "\n".join(f"{k} = {v}" for k, v in fault_parameters("segfault", FAULT_S).items())
+    plant_map = tmp_path / "faulty.toml"
+    plant_map.write_text(f"""\
+[plant]
+fmu = "{faulty.fmu}"
+{"isolate = true" if how == "map" else ""}
+[inputs]
+voltage = "V_coil"
+rail_velocity = "zt_dot"
+mass = "M"
+[outputs]
+gap = "G"
+current = "I"
+velocity = "Z_dot"
+[parameters]
+{parameters}
+""")
+    out = tmp_path / "run"
+    args = ["run", "--plant-map", str(plant_map), "--scenario", "none", "--stop", "0.1",
+            "--no-plot", "--out", str(out)] + (["--isolate"] if how == "flag" else [])
+    p = subprocess.run([sys.executable, "-m", "cosim", *args], capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 1, p.stderr
+    assert "Traceback" not in p.stderr and "SIGSEGV" in p.stderr
+    rows = np.loadtxt(out / "result.csv", delimiter=",", skiprows=1)
+    assert len(rows) == ROWS_TO_FAULT  # every row up to the last good step, nothing after
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "error" and "SIGSEGV" in summary["error"]
