@@ -12,6 +12,7 @@ from cosim.errors import ConfigError, CosimError
 from cosim.plant import INTERFACES
 from cosim.regress import cli as regress_cli
 from cosim.scenarios import SCENARIOS, MassRamp, RandomTrack, Track
+from cosim.sweep import cli as sweep_cli
 from fmu.builder import FmuBuildError
 
 SCENARIO_PARTS = (("track / load", Track), ("load", MassRamp), ("random", RandomTrack))
@@ -100,6 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="interface to check (default: the map's, else cs)")
 
     regress_cli.add_parser(sub)
+    sweep_cli.add_parser(sub)
 
     bld = sub.add_parser("build-fmu", help="build the plant FMUs (FMI 2 and FMI 3) from C")
     bld.add_argument("--out", type=Path, help="output folder (default fmu/build/)")
@@ -162,7 +164,8 @@ def _build_fmu(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     commands = {"run": _run, "reproduce": _reproduce, "check-plant": _check_plant,
-                "regress": regress_cli.command, "build-fmu": _build_fmu}
+                "regress": regress_cli.command, "sweep": sweep_cli.command,
+                "build-fmu": _build_fmu}
     try:
         return commands[args.command](args)
     except (CosimError, FmuBuildError) as e:

@@ -34,11 +34,11 @@ analytic.
 from __future__ import annotations
 
 import re
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import tomllib
 
 from controllers import LinearModel
 from cosim.errors import PlantError

@@ -1,0 +1,68 @@
+"""`maglev-cosim sweep CONFIG.toml`: the sweep command's options and its entry point.
+
+cosim/cli.py wires it in with `add_parser(subparsers)` and dispatches to `command(args)`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def _workers(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
+    return value
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the `sweep` sub-command to an argparse subparsers object."""
+    p = subparsers.add_parser(
+        "sweep", help="many co-simulations over varied factors (local cores or Dask)",
+        description="Run every case of a sweep config (TOML); write sweep.parquet, sweep.csv, "
+        "journal.jsonl and figures/ into the output folder.")
+    p.add_argument("config", type=Path, help="sweep configuration (TOML)")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="output folder (default results/sweep-<config name>/)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=_workers, metavar="N",
+                       help="local worker processes (default: all cores)")
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="run on an existing Dask cluster, e.g. tcp://host:8786")
+    again = p.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true",
+                       help="keep the journal's finished runs and run only the missing ones")
+    again.add_argument("--overwrite", action="store_true",
+                       help="discard an existing journal and run everything")
+    p.add_argument("--save-series", action="store_true",
+                   help="also write each run's time series to series/<run_id>.parquet")
+    p.add_argument("--no-plot", action="store_true", help="skip the figures")
+    p.set_defaults(command="sweep")
+    return p
+
+
+def command(args: argparse.Namespace) -> int:
+    """Run the sweep; 0 when every run finished, 1 when some failed (their rows say why).
+
+    A CosimError (bad config, unreachable scheduler, lost worker) propagates for the main CLI
+    to print as one line.
+    """
+    from cosim.sweep.runner import run_sweep
+
+    result = run_sweep(args.config, out_dir=args.out, workers=args.workers,
+                       scheduler=args.scheduler, resume=args.resume, overwrite=args.overwrite,
+                       save_series=args.save_series, plot=not args.no_plot)
+    passed = sum(result.table.column("table_ii_pass").to_pylist())
+    print(f"{result.table.num_rows} runs ({result.ran} run now, {result.resumed} from the "
+          f"journal): {passed} meet Table II, {result.failed} failed")
+    print(f"wrote {result.out_dir}/")
+    if result.failed:
+        print(f"{result.failed} runs failed: see the status and error columns of "
+              f"{result.out_dir / 'sweep.csv'}", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,374 @@
+"""A sweep's TOML configuration: the base run, the factors to vary, sampling and figures.
+
+    [run]         plant (FMU path, relative to the config), plant_map, interface, rtol,
+                  step_s, stop_s, start_s
+    [scenario]    name and any scenario option (speed_m_s, gradient, mass_kg, seed, ...)
+    [controller]  name, observer_gain, integral_weight, voltage_limit, redesign
+    [plant]       FMU start values for every run (Table I names: Ms, Go, Rc, Lc, Io, ...)
+    [factors]     "<section>.<key>" = [values]                  (full grid)
+                  "<section>.<key>" = {distribution = "uniform", low = a, high = b}
+                  "<section>.<key>" = {distribution = "normal", mean = m, std = s}
+    [sampling]    count, seed            (needed when a factor has a distribution)
+    [figures]     map = [factor x, factor y], by = factor, metrics = [...]
+
+Grid factors form a full grid; sampled factors draw `count` joint samples (seeded), and every
+grid point is run with every sample. Plant factors are FMU start values: the controller keeps
+its nominal design unless `controller.redesign = true`.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+from controllers import CONTROLLERS
+from cosim.errors import ConfigError
+from cosim.plant import INTERFACES
+from cosim.scenarios import SCENARIOS, make_scenario
+from fmu.parameters import PAPER, PlantParameters
+
+PLANT_PARAMETERS = tuple(f.name for f in fields(PlantParameters))
+# run / controller keys with their type and default; None means "the run's own default"
+RUN_KEYS: dict[str, tuple[type, object]] = {
+    "plant": (str, None), "plant_map": (str, None), "interface": (str, "cs"),
+    "rtol": (float, 1e-10), "step_s": (float, 1e-3), "stop_s": (float, 5.0),
+    "start_s": (float, 0.0),
+}
+CONTROLLER_KEYS: dict[str, tuple[type, object]] = {
+    "name": (str, "dobc"), "observer_gain": (float, 15.0), "integral_weight": (float, None),
+    "voltage_limit": (bool, False), "redesign": (bool, False),
+}
+# run keys that may be factors (the FMU itself is the same for every run of a sweep)
+RUN_FACTORS = ("interface", "rtol", "step_s", "stop_s", "start_s")
+CHOICES = {"run.interface": INTERFACES, "controller.name": CONTROLLERS,
+           "scenario.name": SCENARIOS}
+DISTRIBUTIONS = {"uniform": ("low", "high"), "normal": ("mean", "std")}
+SECTIONS = ("run", "scenario", "controller", "plant", "factors", "sampling", "figures")
+
+
+@dataclass(frozen=True)
+class Factor:
+    """One varied quantity: a list of values (grid) or a distribution (sampled)."""
+
+    address: str  # "<section>.<key>", e.g. "plant.Rc"
+    values: tuple = ()
+    distribution: str | None = None
+    parameters: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def sampled(self) -> bool:
+        return self.distribution is not None
+
+    @property
+    def kind(self) -> type:
+        """The column type: str, bool, int or float."""
+        if self.sampled:
+            return float
+        types = {type(v) for v in self.values}
+        return types.pop() if len(types) == 1 else float
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """A parsed, checked sweep configuration (`load_config`, `parse_config`)."""
+
+    run: dict
+    scenario: dict
+    controller: dict
+    plant: dict[str, float]
+    factors: tuple[Factor, ...]
+    count: int = 1
+    seed: int = 0
+    figure_map: tuple[str, str] | None = None
+    figure_by: str | None = None
+    figure_metrics: tuple[str, ...] | None = None
+    source: Path | None = None
+
+    @property
+    def grid(self) -> tuple[Factor, ...]:
+        return tuple(f for f in self.factors if not f.sampled)
+
+    @property
+    def sampled(self) -> tuple[Factor, ...]:
+        return tuple(f for f in self.factors if f.sampled)
+
+    @property
+    def size(self) -> int:
+        """Number of runs."""
+        return math.prod(len(f.values) for f in self.grid) * (self.count if self.sampled else 1)
+
+    def base_value(self, address: str):
+        section, key = address.split(".", 1)
+        return getattr(self, section).get(key)
+
+
+class _Where:
+    """Names a key and, where it can be found in the TOML text, its line."""
+
+    def __init__(self, text: str, source: str) -> None:
+        self.lines = text.splitlines()
+        self.source = source
+
+    def __call__(self, key: str) -> str:
+        parts = key.split(".")
+        for i in range(len(parts)):  # "factors.plant.Rc", then "plant.Rc", then "Rc"
+            suffix = re.escape(".".join(parts[i:]))
+            pattern = re.compile(rf'^\s*(\[\s*{suffix}\s*\]|"?{suffix}"?\s*=)')
+            for n, line in enumerate(self.lines, 1):
+                if pattern.search(line):
+                    return f"{self.source}, line {n}: {key}"
+        return f"{self.source}: {key}"
+
+
+def load_config(path: str | Path) -> SweepConfig:
+    """Read and check a sweep TOML file; a bad one raises one ConfigError naming the fix."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ConfigError(f"cannot read sweep config {path}: {e.strerror or e}") from e
+    return parse_config(text, source=path)
+
+
+def parse_config(text: str | dict, source: str | Path | None = None) -> SweepConfig:
+    """Check a sweep configuration given as TOML text or as the dict TOML would give."""
+    name = str(source) if source is not None else "sweep config"
+    if isinstance(text, dict):
+        data, where = text, _Where("", name)
+    else:
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"{name}: not valid TOML: {e}") from e
+        where = _Where(text, name)
+    path = source if isinstance(source, Path) else None
+    return _Parser(data, where, path.parent if path else Path.cwd(), path).parse()
+
+
+class _Parser:
+    def __init__(self, data: dict, where: _Where, base_dir: Path, source: Path | None) -> None:
+        self.data, self.where, self.base_dir, self.source = data, where, base_dir, source
+
+    def fail(self, key: str, problem: str) -> ConfigError:
+        return ConfigError(f"{self.where(key)}: {problem}")
+
+    def section(self, name: str) -> dict:
+        value = self.data.get(name, {})
+        if not isinstance(value, dict):
+            raise self.fail(name, f"must be a table ([{name}]), got {value!r}")
+        return value
+
+    def parse(self) -> SweepConfig:
+        unknown = sorted(set(self.data) - set(SECTIONS))
+        if unknown:
+            raise self.fail(unknown[0],
+                            f"unknown section; a sweep config has {', '.join(SECTIONS)}")
+        run = self.typed("run", self.section("run"), RUN_KEYS)
+        if run["plant"] is not None:
+            run["plant"] = str(self.base_dir / run["plant"])  # an absolute path stays as it is
+            if not Path(run["plant"]).is_file():
+                raise self.fail("run.plant", f"FMU {run['plant']} does not exist: check the path")
+        if run["plant_map"] is not None:
+            _check_plant_map_supported(self.where("run.plant_map"))
+            run["plant_map"] = str(self.base_dir / run["plant_map"])
+        controller = self.typed("controller", self.section("controller"), CONTROLLER_KEYS)
+        scenario = dict(self.section("scenario"))
+        scenario.setdefault("name", "track")
+        for key, value in scenario.items():
+            self.value(f"scenario.{key}", value,
+                       str if key == "name" else int if key == "seed" else float)
+        scenario = {k: (float(v) if isinstance(v, int) and k != "seed" else v)
+                    for k, v in scenario.items()}
+        plant = self.plant_values(self.section("plant"))
+        factors = self.factors(self.section("factors"))
+        addresses = [f.address for f in factors]
+        for address in addresses:
+            if addresses.count(address) > 1:
+                raise self.fail(f"factors.{address}", "is given twice: keep one")
+        count, seed = self.sampling(self.section("sampling"), factors)
+        config = SweepConfig(run=run, scenario=scenario, controller=controller, plant=plant,
+                             factors=factors, count=count, seed=seed, source=self.source,
+                             **self.figures(self.section("figures"), factors))
+        self.check_values(config)
+        return config
+
+    def typed(self, section: str, table: dict, keys: dict[str, tuple[type, object]]) -> dict:
+        out = {}
+        for key, value in table.items():
+            if key not in keys:
+                raise self.fail(f"{section}.{key}",
+                                f"unknown key; [{section}] takes {', '.join(keys)}")
+            out[key] = self.value(f"{section}.{key}", value, keys[key][0])
+        return {key: out.get(key, default) for key, (_, default) in keys.items()}
+
+    def value(self, address: str, value, kind: type):
+        if kind is float and isinstance(value, int | float) and not isinstance(value, bool):
+            return float(value)
+        if not isinstance(value, kind) or (kind is not bool and isinstance(value, bool)):
+            raise self.fail(address, f"must be a {kind.__name__}, got {value!r}")
+        if address in CHOICES and value not in CHOICES[address]:
+            raise self.fail(address, f"unknown value {value!r}: choose one of "
+                            f"{', '.join(CHOICES[address])}")
+        return value
+
+    def plant_values(self, table: dict) -> dict[str, float]:
+        for key, value in table.items():
+            if key not in PLANT_PARAMETERS:
+                raise self.fail(f"plant.{key}", "unknown plant parameter; the FMU's are "
+                                f"{', '.join(PLANT_PARAMETERS)} (Kb and Kf follow from them)")
+            self.value(f"plant.{key}", value, float)
+        return {k: float(v) for k, v in table.items()}
+
+    def factors(self, table: dict, prefix: str = "") -> tuple[Factor, ...]:
+        found = []
+        for key, spec in table.items():
+            address = f"{prefix}{key}"
+            if isinstance(spec, dict) and "distribution" not in spec and address.count(".") == 0:
+                found += self.factors(spec, prefix=f"{address}.")  # [factors.plant] Rc = [...]
+                continue
+            found.append(self.factor(address, spec))
+        return tuple(found)
+
+    def factor(self, address: str, spec) -> Factor:
+        key = f"factors.{address}"
+        section, _, name = address.partition(".")
+        kind = self.factor_kind(key, section, name)
+        if isinstance(spec, list):
+            if not spec:
+                raise self.fail(key, "has no values: give at least one")
+            values = tuple(self.value(address, v, kind) for v in spec)
+            if len(set(values)) != len(values):
+                raise self.fail(key, "lists a value twice: each value is one run")
+            return Factor(address, values=values)
+        if isinstance(spec, dict):
+            dist = spec.get("distribution")
+            if dist not in DISTRIBUTIONS:
+                raise self.fail(key, f"unknown distribution {dist!r}: use "
+                                f"{' or '.join(DISTRIBUTIONS)}, or a list of values")
+            if kind is not float:
+                raise self.fail(key, f"takes {kind.__name__} values, which cannot be sampled "
+                                "from a distribution: give a list")
+            wanted = DISTRIBUTIONS[dist]
+            extra = sorted(set(spec) - {"distribution", *wanted})
+            missing = [p for p in wanted if p not in spec]
+            if extra or missing:
+                raise self.fail(key, f"a {dist} distribution takes exactly "
+                                f"{' and '.join(wanted)}" + (f" (unknown: {', '.join(extra)})"
+                                                             if extra else ""))
+            params = {p: self.value(f"{address}.{p}", spec[p], float) for p in wanted}
+            if dist == "uniform" and not params["low"] < params["high"]:
+                raise self.fail(key, "uniform needs low < high")
+            if dist == "normal" and not params["std"] > 0:
+                raise self.fail(key, "normal needs std > 0")
+            return Factor(address, distribution=dist, parameters=params)
+        raise self.fail(key, "must be a list of values or a table {distribution = ...}")
+
+    def factor_kind(self, key: str, section: str, name: str) -> type:
+        if section == "plant":
+            if name not in PLANT_PARAMETERS:
+                raise self.fail(key, "unknown plant parameter; the FMU's are "
+                                f"{', '.join(PLANT_PARAMETERS)}")
+            return float
+        if section == "controller":
+            if name not in CONTROLLER_KEYS or name == "redesign":
+                usable = (f"controller.{k}" for k in CONTROLLER_KEYS if k != "redesign")
+                raise self.fail(key, f"unknown controller factor; use {', '.join(usable)}")
+            return CONTROLLER_KEYS[name][0]
+        if section == "run":
+            if name not in RUN_FACTORS:
+                raise self.fail(key, f"unknown run factor; use run.{', run.'.join(RUN_FACTORS)}")
+            return RUN_KEYS[name][0]
+        if section == "scenario":
+            if name == "name":
+                return str
+            return int if name == "seed" else float
+        raise self.fail(key, "a factor is <section>.<key> with section plant, scenario, "
+                        "controller or run (e.g. \"plant.Rc\", \"scenario.mass_kg\")")
+
+    def sampling(self, table: dict, factors: tuple[Factor, ...]) -> tuple[int, int]:
+        unknown = sorted(set(table) - {"count", "seed"})
+        if unknown:
+            raise self.fail(f"sampling.{unknown[0]}", "unknown key; [sampling] takes count, seed")
+        sampled = [f for f in factors if f.sampled]
+        if not sampled:
+            if table:
+                raise self.fail("sampling", "no factor has a distribution to sample: remove "
+                                "[sampling] or give a factor {distribution = ...}")
+            return 1, 0
+        count, seed = table.get("count"), table.get("seed", 0)
+        if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+            raise self.fail("sampling.count", f"factor {sampled[0].address} has a distribution: "
+                            f"give [sampling] count = a positive integer, got {count!r}")
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise self.fail("sampling.seed", f"must be a non-negative integer, got {seed!r}")
+        return count, seed
+
+    def figures(self, table: dict, factors: tuple[Factor, ...]) -> dict:
+        from cosim.sweep.table import METRICS
+
+        unknown = sorted(set(table) - {"map", "by", "metrics"})
+        if unknown:
+            raise self.fail(f"figures.{unknown[0]}",
+                            "unknown key; [figures] takes map, by, metrics")
+        names = [f.address for f in factors]
+        out: dict = {"figure_map": None, "figure_by": None, "figure_metrics": None}
+        if "map" in table:
+            pair = table["map"]
+            if not (isinstance(pair, list) and len(pair) == 2 and all(p in names for p in pair)):
+                raise self.fail("figures.map", f"must name two factors of [factors] "
+                                f"({', '.join(names) or 'none given'}), got {pair!r}")
+            out["figure_map"] = tuple(pair)
+        if "by" in table:
+            if table["by"] not in names:
+                raise self.fail("figures.by", f"must name a factor, got {table['by']!r}")
+            out["figure_by"] = table["by"]
+        if "metrics" in table:
+            bad = [m for m in table["metrics"] if m not in METRICS]
+            if bad:
+                raise self.fail("figures.metrics", f"unknown metric {bad[0]!r}; the metrics are "
+                                f"{', '.join(METRICS)}")
+            out["figure_metrics"] = tuple(table["metrics"])
+        return out
+
+    def check_values(self, config: SweepConfig) -> None:
+        """Dry-check what every run will need, so that a typo fails now, not in each row."""
+        from cosim.master import time_grid
+
+        by_address = {f.address: f for f in config.factors}
+        names = by_address.get("scenario.name")
+        options = {k: v for k, v in config.scenario.items() if k != "name"}
+        options |= {f.address.split(".", 1)[1]: (f.values[0] if f.values else 1.0)
+                    for f in config.factors
+                    if f.address.startswith("scenario.") and f.address != "scenario.name"}
+        for name in names.values if names else (config.scenario["name"],):
+            if name not in SCENARIOS:
+                raise self.fail("scenario.name", f"unknown scenario {name!r}: choose one of "
+                                f"{', '.join(SCENARIOS)}")
+            try:
+                make_scenario(name, nominal_mass_kg=PAPER.Ms, **options)
+            except (ConfigError, TypeError) as e:
+                raise self.fail("scenario", str(e)) from e
+        for key in ("start_s", "stop_s", "step_s"):
+            for value in by_address[f"run.{key}"].values if f"run.{key}" in by_address else ():
+                run = config.run | {key: value}
+                self.grid_ok(time_grid, run, f"factors.run.{key}")
+        self.grid_ok(time_grid, config.run, "run.stop_s")
+
+    def grid_ok(self, time_grid, run: dict, key: str) -> None:
+        try:
+            time_grid(run["start_s"], run["stop_s"], run["step_s"])
+        except ConfigError as e:
+            raise self.fail(key, str(e)) from e
+
+
+def _check_plant_map_supported(where: str) -> None:
+    from inspect import signature
+
+    from cosim.run import open_plant
+
+    if "plant_map" not in signature(open_plant).parameters:
+        raise ConfigError(f"{where}: plant maps are not available in this version of "
+                          "maglev-cosim yet; give run.plant = the FMU path instead")

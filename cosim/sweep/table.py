@@ -1,0 +1,82 @@
+"""The sweep table: one row per run, written as Parquet and CSV (each atomically).
+
+| column                   | meaning                                                    |
+|--------------------------|------------------------------------------------------------|
+| case, run_id             | position in the sweep, stable hash of the factor values    |
+| <section>.<key>          | each factor's value (e.g. `scenario.mass_kg`, `plant.Rc`)  |
+| peak_gap_dev_m, ...      | every metric of summary.json (SI units, see cosim.metrics) |
+| actuator_limited_steps   | steps at the voltage limit                                 |
+| pass.<limit>             | each Table II check (false for a run that did not finish)  |
+| table_ii_pass            | all four Table II checks pass                              |
+| status, error            | "completed" or "error", and why it failed                  |
+| wall_s                   | the run's own time in its worker [s] (not a result)        |
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv
+import pyarrow.parquet as pq
+
+from cosim.master import COLUMNS
+
+METRICS = ("peak_gap_dev_m", "peak_u_coil_V", "settling_time_s", "steady_state_error_m",
+           "rms_gap_dev_m", "rms_accel_m_s2")
+CHECKS = ("peak_gap_dev_m", "peak_u_coil_V", "settling_time_s", "steady_state_error_m")
+_ARROW = {str: pa.string(), bool: pa.bool_(), int: pa.int64(), float: pa.float64()}
+
+
+def schema(factors) -> pa.Schema:
+    """Columns in a fixed order with fixed types, so a resumed sweep writes the same table."""
+    return pa.schema(
+        [("case", pa.int64()), ("run_id", pa.string())]
+        + [(f.address, _ARROW[f.kind]) for f in factors]
+        + [(m, pa.float64()) for m in METRICS] + [("actuator_limited_steps", pa.int64())]
+        + [(f"pass.{c}", pa.bool_()) for c in CHECKS]
+        + [("table_ii_pass", pa.bool_()), ("status", pa.string()), ("error", pa.string()),
+           ("wall_s", pa.float64())]
+    )
+
+
+def to_table(rows: list[dict], factors) -> pa.Table:
+    """The rows (in sweep order) as an Arrow table."""
+    s = schema(factors)
+    rows = sorted(rows, key=lambda r: r["case"])
+    return pa.table({name: pa.array([r.get(name) for r in rows], type=s.field(name).type)
+                     for name in s.names}, schema=s)
+
+
+def _atomic(path: Path, write) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    os.chmod(tmp, 0o644)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_table(table: pa.Table, out_dir: Path) -> list[Path]:
+    """sweep.parquet and sweep.csv in out_dir."""
+    parquet, csv = out_dir / "sweep.parquet", out_dir / "sweep.csv"
+    _atomic(parquet, lambda tmp: pq.write_table(table, tmp))
+    _atomic(csv, lambda tmp: pyarrow.csv.write_csv(table, tmp))
+    return [parquet, csv]
+
+
+def write_series(data: np.ndarray, path: Path) -> Path:
+    """One run's time series (the columns of result.csv) as Parquet."""
+    table = pa.table({c: data[:, i] for i, c in enumerate(COLUMNS)})
+    _atomic(path, lambda tmp: pq.write_table(table, tmp))
+    return path
+
+
+def read_table(out_dir: str | Path) -> pa.Table:
+    return pq.read_table(Path(out_dir) / "sweep.parquet")

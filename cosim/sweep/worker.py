@@ -1,0 +1,148 @@
+"""What runs in a sweep worker: one FMU instance per worker (per thread), reused with reset.
+
+`run_case` turns one run spec into one table row; it never raises for a run that fails (an FMU
+error, contact with the rail, a bad option value): the row carries the reason instead.
+The same function serves the local process pool and Dask workers, so both give the same rows.
+"""
+
+from __future__ import annotations
+
+import atexit
+import hashlib
+import math
+import shutil
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from cosim.errors import CosimError
+from cosim.interface import OperatingPoint
+from cosim.sweep.table import CHECKS, METRICS
+from fmu.parameters import PAPER
+
+_local = threading.local()  # Dask runs tasks in threads: an FMU instance is never shared
+_files_lock = threading.Lock()
+_written: dict[str, Path] = {}  # digest → where this worker process wrote the FMU
+
+
+@dataclass(frozen=True)
+class PlantFiles:
+    """The FMU (and plant map) as bytes, so that workers need no shared file system."""
+
+    fmu_name: str
+    fmu_bytes: bytes
+    map_name: str | None = None
+    map_bytes: bytes | None = None
+
+    @classmethod
+    def read(cls, fmu: Path, plant_map: Path | None = None) -> PlantFiles:
+        return cls(fmu.name, fmu.read_bytes(), plant_map.name if plant_map else None,
+                   plant_map.read_bytes() if plant_map else None)
+
+    @property
+    def digest(self) -> str:
+        h = hashlib.sha256(self.fmu_bytes)
+        h.update(self.map_bytes or b"")
+        return h.hexdigest()[:16]
+
+    def materialise(self) -> tuple[Path, Path | None]:
+        """Write the files once per worker process; later calls return the same paths."""
+        with _files_lock:
+            folder = _written.get(self.digest)
+            if folder is None:
+                folder = Path(tempfile.mkdtemp(prefix=f"maglev-sweep-{self.digest}-"))
+                (folder / self.fmu_name).write_bytes(self.fmu_bytes)
+                if self.map_name:
+                    (folder / self.map_name).write_bytes(self.map_bytes or b"")
+                atexit.register(shutil.rmtree, folder, ignore_errors=True)
+                _written[self.digest] = folder
+        return folder / self.fmu_name, (folder / self.map_name) if self.map_name else None
+
+
+def _plant(fmu: Path, spec: dict, plant_map: Path | None):
+    """This thread's open plant for (FMU, interface, rtol), opened (extracted) on first use."""
+    from cosim.run import open_plant
+
+    plants = getattr(_local, "plants", None)
+    if plants is None:
+        plants = _local.plants = {}
+        atexit.register(_close_all, plants)
+    key = (str(fmu), spec["interface"], spec["rtol"], str(plant_map))
+    if key not in plants:
+        extra = {"plant_map": plant_map} if plant_map is not None else {}
+        plant = open_plant(fmu, spec["interface"], spec["rtol"], instance_name="sweep", **extra)
+        plants[key] = (plant, plant.interface)
+    else:
+        try:
+            plants[key][0].reset()
+        except CosimError:  # an FMU that refuses to reset after an error: load it afresh
+            plants.pop(key)[0].close()
+            return _plant(fmu, spec, plant_map)
+    return plants[key]
+
+
+def _close_all(plants: dict) -> None:
+    for plant, _ in plants.values():
+        plant.close()
+
+
+def run_case(fmu: Path, spec: dict, plant_map: Path | None = None,
+             with_series: bool = False) -> tuple[dict, np.ndarray | None]:
+    """One run on this worker's plant: (row of metrics and outcome, time series or None)."""
+    from controllers import paper_model
+    from cosim.run import run_on
+
+    started = time.perf_counter()
+    row: dict = {key: math.nan for key in METRICS} | {"actuator_limited_steps": 0}
+    series = None
+    try:
+        plant, interface = _plant(fmu, spec, plant_map)
+        design = PAPER
+        if spec["redesign"] and spec["plant_parameters"]:
+            design = PAPER.with_values(**spec["plant_parameters"])
+        # The controller regulates about the operating point it was designed for.
+        plant.interface = replace(interface, operating_point=OperatingPoint(
+            gap_m=design.Go, current_A=design.Io, voltage_V=design.Vo)) if spec[
+            "redesign"] else interface
+        result = run_on(
+            plant, controller=spec["controller"], scenario=spec["scenario"],
+            step_s=spec["step_s"], stop_s=spec["stop_s"], start_s=spec["start_s"],
+            voltage_limit=spec["voltage_limit"], observer_gain=spec["observer_gain"],
+            integral_weight=spec["integral_weight"], scenario_options=spec["scenario_options"],
+            plant_parameters=spec["plant_parameters"],
+            model=paper_model(design) if spec["redesign"] else None, design_parameters=design,
+        )
+        row |= {key: result.metrics[key] for key in METRICS}
+        row["actuator_limited_steps"] = result.trajectory.limited_steps
+        ok = result.ok
+        for key in CHECKS:
+            # A run that did not finish has not shown it meets a limit.
+            row[f"pass.{key}"] = ok and result.table_ii[key]["pass"]
+        row["status"], row["error"] = result.status, result.message
+        if with_series:
+            series = result.trajectory.data
+    except Exception as e:  # noqa: BLE001 - a run's failure is its row, never a lost sweep
+        row |= {f"pass.{key}": False for key in CHECKS}
+        label = "" if isinstance(e, CosimError) else f"internal error {type(e).__name__}: "
+        row["status"], row["error"] = "error", f"{label}{e}"
+    row["table_ii_pass"] = all(row[f"pass.{key}"] for key in CHECKS)
+    row["wall_s"] = time.perf_counter() - started
+    return row, series
+
+
+def run_remote(files: PlantFiles, spec: dict,
+               with_series: bool = False) -> tuple[dict, np.ndarray | None]:
+    """`run_case` on a Dask worker: the FMU arrives as bytes and is written there once."""
+    fmu, plant_map = files.materialise()
+    return run_case(fmu, spec, plant_map, with_series)
+
+
+def warm_up(fmu: Path, spec: dict, plant_map: Path | None = None) -> float:
+    """Open this worker's plant ahead of the runs (benchmarks time the runs alone)."""
+    time.sleep(0.2)  # keep this worker busy so that the next warm-up lands on another one
+    _plant(fmu, spec, plant_map)
+    return time.perf_counter()
