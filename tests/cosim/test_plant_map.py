@@ -220,3 +220,23 @@ def test_cli_runs_a_mapped_plant_and_reports_a_bad_map_in_one_line(third_party_m
     bad = cli("run", "--plant-map", str(broken), "--out", str(tmp_path / "r2"))
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1 and "not valid TOML" in bad.stderr
+
+
+def third_party_case(plant_map: Path):
+    """The third-party plant as a regression case (issue 5): its reference is committed like
+    the others, under tests/reference/third-party-dobc-track/."""
+    from cosim.regress.cases import ClosedLoopCase
+
+    pm = load_plant_map(plant_map)
+    return ClosedLoopCase(
+        "third-party-dobc-track", "dobc", "track", plant=lambda: pm.fmu,
+        plant_map=lambda: pm.plant,
+        run_options={"model": pm.matrices, "observer_gain": 20.0,
+                     "design_parameters": pm.design_parameters()})
+
+
+def test_third_party_plant_stays_on_its_committed_reference(third_party_map):
+    from cosim.regress.runner import DEFAULT_REFERENCE_DIR, check_case
+
+    check = check_case(third_party_case(third_party_map), DEFAULT_REFERENCE_DIR)
+    assert check.passed, check.summary()
