@@ -104,6 +104,6 @@ def pass_fail_map(table: pa.Table, x_factor: str, y_factor: str, out_dir: Path,
         ax.set_title(name or "Table II")
     fig.colorbar(image, ax=axes[0].tolist(), label="share of runs meeting Table II (× failed)")
     path = out_dir / f"passfail-{x_factor}-{y_factor}.png"
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")  # the colorbar defeats tight_layout
     plt.close(fig)
     return path
