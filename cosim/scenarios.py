@@ -57,6 +57,11 @@ class MassRamp:
     ramp_start_s: float = 1.0
     ramp_end_s: float = 3.0
 
+    def __post_init__(self) -> None:
+        if not self.ramp_end_s > self.ramp_start_s:
+            raise ConfigError(f"the load ramp must end after it starts: ramp_end_s "
+                              f"{self.ramp_end_s} s <= ramp_start_s {self.ramp_start_s} s")
+
     def mass(self, t: np.ndarray) -> np.ndarray:
         frac = np.clip((t - self.ramp_start_s) / (self.ramp_end_s - self.ramp_start_s), 0, 1)
         return self.mass_start_kg + frac * (self.mass_end_kg - self.mass_start_kg)
@@ -119,6 +124,21 @@ SCENARIOS = ("track", "load", "random", "none")
 LOAD_INCREASE = 0.25  # MODEL.md: the load ramp adds 25 % of the nominal mass
 
 
+POSITIVE = ("accel_m_s2", "jerk_m_s3", "mass_start_kg", "mass_end_kg")
+NON_NEGATIVE = ("speed_m_s", "roughness_m", "seed")
+
+
+def _check_options(options: dict) -> None:
+    """Refuse values that would make garbage (NaN inputs) rather than a clear error later."""
+    for key, value in options.items():
+        if not np.isfinite(value):
+            raise ConfigError(f"scenario option {key} must be a finite number, got {value}")
+        if key in POSITIVE and not value > 0:
+            raise ConfigError(f"scenario option {key} must be positive, got {value}")
+        if key in NON_NEGATIVE and value < 0:
+            raise ConfigError(f"scenario option {key} must not be negative, got {value}")
+
+
 def make_scenario(name: str, nominal_mass_kg: float, **options: float) -> Scenario:
     """Build a scenario by name; options override the defaults of its parts (by field name).
 
@@ -148,6 +168,7 @@ def make_scenario(name: str, nominal_mass_kg: float, **options: float) -> Scenar
     if name == "load":
         options.setdefault("mass_start_kg", mass_kg)
         options.setdefault("mass_end_kg", options["mass_start_kg"] * (1 + LOAD_INCREASE))
+    _check_options(options)
     built = {}
     for key, cls in parts.items():
         built[key] = cls(**{f.name: options[f.name] for f in fields(cls) if f.name in options})

@@ -74,3 +74,15 @@ def test_unknown_scenario_or_option_is_a_clear_error():
         make_scenario("hill", 1000.0)
     with pytest.raises(ConfigError, match="has no option.*seed"):
         make_scenario("track", 1000.0, seed=1)
+
+
+@pytest.mark.parametrize("name,options,message", [
+    ("random", {"seed": -5}, "seed must not be negative"),
+    ("random", {"roughness_m": -1.0}, "roughness_m must not be negative"),
+    ("track", {"speed_m_s": float("nan")}, "speed_m_s must be a finite number"),
+    ("track", {"jerk_m_s3": 0.0}, "jerk_m_s3 must be positive"),
+    ("load", {"ramp_start_s": 3.0, "ramp_end_s": 1.0}, "load ramp must end after it starts"),
+])
+def test_values_that_would_make_garbage_are_refused(name, options, message):
+    with pytest.raises(ConfigError, match=message):
+        make_scenario(name, 1000.0, **options)
