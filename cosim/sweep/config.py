@@ -172,7 +172,6 @@ class _Parser:
             if not Path(run["plant"]).is_file():
                 raise self.fail("run.plant", f"FMU {run['plant']} does not exist: check the path")
         if run["plant_map"] is not None:
-            _check_plant_map_supported(self.where("run.plant_map"))
             run["plant_map"] = str(self.base_dir / run["plant_map"])
         controller = self.typed("controller", self.section("controller"), CONTROLLER_KEYS)
         scenario = dict(self.section("scenario"))
@@ -363,12 +362,3 @@ class _Parser:
         except ConfigError as e:
             raise self.fail(key, str(e)) from e
 
-
-def _check_plant_map_supported(where: str) -> None:
-    from inspect import signature
-
-    from cosim.run import open_plant
-
-    if "plant_map" not in signature(open_plant).parameters:
-        raise ConfigError(f"{where}: plant maps are not available in this version of "
-                          "maglev-cosim yet; give run.plant = the FMU path instead")

@@ -64,8 +64,9 @@ class PlantFiles:
 
 
 def _plant(fmu: Path, spec: dict, plant_map: Path | None):
-    """This thread's open plant for (FMU, interface, rtol), opened (extracted) on first use."""
-    from cosim.run import open_plant
+    """This thread's open plant for (FMU, interface, rtol, map), opened (extracted) on first
+    use, with the linear model and design parameters its map gives (None without a map)."""
+    from cosim.run import mapped_plant, open_plant
 
     plants = getattr(_local, "plants", None)
     if plants is None:
@@ -73,9 +74,15 @@ def _plant(fmu: Path, spec: dict, plant_map: Path | None):
         atexit.register(_close_all, plants)
     key = (str(fmu), spec["interface"], spec["rtol"], str(plant_map))
     if key not in plants:
-        extra = {"plant_map": plant_map} if plant_map is not None else {}
-        plant = open_plant(fmu, spec["interface"], spec["rtol"], instance_name="sweep", **extra)
-        plants[key] = (plant, plant.interface)
+        if plant_map is not None:
+            # the FMU beside the map on a Dask worker is the one this sweep sent
+            pm, kind, model = mapped_plant(plant_map, fmu, spec["interface"])
+            plant = open_plant(pm.fmu, kind, spec["rtol"], plant_interface=pm.plant,
+                               instance_name="sweep")
+            plants[key] = (plant, plant.interface, model, pm.design_parameters())
+        else:
+            plant = open_plant(fmu, spec["interface"], spec["rtol"], instance_name="sweep")
+            plants[key] = (plant, plant.interface, None, PAPER)
     else:
         try:
             plants[key][0].reset()
@@ -86,7 +93,7 @@ def _plant(fmu: Path, spec: dict, plant_map: Path | None):
 
 
 def _close_all(plants: dict) -> None:
-    for plant, _ in plants.values():
+    for plant, *_ in plants.values():
         plant.close()
 
 
@@ -100,10 +107,10 @@ def run_case(fmu: Path, spec: dict, plant_map: Path | None = None,
     row: dict = {key: math.nan for key in METRICS} | {"actuator_limited_steps": 0}
     series = None
     try:
-        plant, interface = _plant(fmu, spec, plant_map)
-        design = PAPER
-        if spec["redesign"] and spec["plant_parameters"]:
-            design = PAPER.with_values(**spec["plant_parameters"])
+        plant, interface, model, design = _plant(fmu, spec, plant_map)
+        if spec["redesign"]:
+            design = design.with_values(**spec["plant_parameters"])
+            model = paper_model(design)
         # The controller regulates about the operating point it was designed for.
         plant.interface = replace(interface, operating_point=OperatingPoint(
             gap_m=design.Go, current_A=design.Io, voltage_V=design.Vo)) if spec[
@@ -114,7 +121,7 @@ def run_case(fmu: Path, spec: dict, plant_map: Path | None = None,
             voltage_limit=spec["voltage_limit"], observer_gain=spec["observer_gain"],
             integral_weight=spec["integral_weight"], scenario_options=spec["scenario_options"],
             plant_parameters=spec["plant_parameters"],
-            model=paper_model(design) if spec["redesign"] else None, design_parameters=design,
+            model=model, design_parameters=design,
         )
         row |= {key: result.metrics[key] for key in METRICS}
         row["actuator_limited_steps"] = result.trajectory.limited_steps

@@ -75,7 +75,6 @@ def test_nested_tables_address_factors_like_quoted_keys():
         ("[factors]\n\"scenario.mass_kg\" = [\"heavy\"]", "must be a float"),
         ("[run]\nstop_s = 1.0005", "not a whole number"),
         ("[run]\nplant = \"missing.fmu\"", "does not exist"),
-        ("[run]\nplant_map = \"map.toml\"", "plant maps are not available"),
         ("[sampling]\ncount = 3", "no factor has a distribution"),
         ("[factors]\n\"plant.Rc\" = [8.0]\n[figures]\nmap = [\"plant.Rc\", \"plant.Lc\"]",
          "must name two factors"),
