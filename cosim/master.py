@@ -2,12 +2,16 @@
 
 At each communication point t_k = t0 + k·h: read the plant outputs, compute the controller
 output, record, then hold voltage, rail velocity and mass over [t_k, t_k + h] (zero-order hold)
-and advance the plant. Everything the loop needs is resolved and allocated before it starts.
+and advance the plant. Everything the loop needs is resolved and allocated before it starts;
+inside it there are only float arithmetic, one matrix product (the controller) and the three FMI
+calls, so a step costs about twice the bare FMI calls (benchmarks/bench_master.py).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from math import isfinite
 
 import numpy as np
 
@@ -37,13 +41,23 @@ class Trajectory:
         return self.data[:, _COL[name]]
 
 
+MAX_STEPS = 100_000_000  # ~5 min of loop and ~2 GB of scenario samples: beyond, a typo
+
+
 def time_grid(start_s: float, stop_s: float, step_s: float) -> np.ndarray:
     """t_k = t0 + k·h (no accumulated drift); the stop time must be a whole number of steps."""
+    for name, value in (("start", start_s), ("stop", stop_s), ("step", step_s)):
+        if not np.isfinite(value):
+            raise ConfigError(f"{name} time must be a finite number of seconds, got {value}")
     if not step_s > 0:
         raise ConfigError(f"communication step must be positive, got {step_s} s")
     if not stop_s > start_s:
         raise ConfigError(f"stop time {stop_s} s must be after the start time {start_s} s")
-    n = round((stop_s - start_s) / step_s)
+    steps = (stop_s - start_s) / step_s
+    if not steps <= MAX_STEPS:
+        raise ConfigError(f"{steps:.3g} steps of {step_s} s from {start_s} s to {stop_s} s is "
+                          f"more than {MAX_STEPS:.0e}: use a larger --step or an earlier --stop")
+    n = round(steps)
     if abs(start_s + n * step_s - stop_s) > 1e-9 * max(1.0, abs(stop_s)):
         raise ConfigError(
             f"stop time {stop_s} s is not a whole number of {step_s} s steps after {start_s} s: "
@@ -55,52 +69,92 @@ def time_grid(start_s: float, stop_s: float, step_s: float) -> np.ndarray:
 def simulate(
     plant: FmuPlant, controller: DiscreteController, scenario: Scenario,
     start_s: float, stop_s: float, step_s: float, plant_parameters: dict | None = None,
+    record_every: int = 1,
 ) -> Trajectory:
-    """Run the closed loop; an FMU failure stops the run but keeps every row reached."""
+    """Run the closed loop; an FMU failure stops the run but keeps every row reached.
+
+    record_every: keep every n-th communication point (t0, t0 + n·h, ...); the loop still
+    steps at h. The recording is allocated before the loop, one row per kept point.
+    """
+    if not (isinstance(record_every, int) and record_every >= 1):
+        raise ConfigError(f"record_every must be a whole number ≥ 1, got {record_every!r}")
     t = time_grid(start_s, stop_s, step_s)
+    steps = len(t)
     interface: PlantInterface = plant.interface
     op = interface.operating_point
     rail_velocity, mass = scenario.sample(t, step_s)
-    data = np.full((len(t), len(COLUMNS)), np.nan)
-    data[:, _COL["time"]] = t
-    data[:, _COL["rail_velocity"]] = rail_velocity
-    data[:, _COL["mass"]] = mass
-    inputs = np.empty(3)
-    x = np.empty(3)
+    # t_k = t0 + k·h is recomputed where needed (the same doubles as time_grid's), so that
+    # the grid is not held beside the recording
+    del t
+    data = np.full(((steps - 1) // record_every + 1, len(COLUMNS)), np.nan)
+    time_column = data[:, _COL["time"]]
+    np.multiply(step_s, np.arange(0, steps, record_every, dtype=float), out=time_column)
+    time_column += start_s
+    data[:, _COL["rail_velocity"]] = rail_velocity[::record_every]
+    data[:, _COL["mass"]] = mass[::record_every]
     n_hat = controller.n_estimates
     controller.reset()
+    advance = controller.advance
+    # An FmuPlant steps on Python floats with raw FMI calls; any other plant (an IsolatedPlant,
+    # say) through its `step`, with an array.
+    step_values = plant.step_values if isinstance(plant, FmuPlant) else _values_step(plant)
+    # Memoryviews store a Python float into an array without making a numpy scalar; the
+    # recording is one flat view (row r starts at r·width), so that [u; d̂] is copied from the
+    # controller's buffer as one slice (~0.2 µs less per ~3 µs step than indexing 2-D).
+    record, width = memoryview(data.reshape(-1)), len(COLUMNS)
+    x, applied = memoryview(controller.measured), memoryview(controller.applied)
+    # the scenario as Python floats, one at a time, without a list of them all
+    rail_at, mass_at = memoryview(rail_velocity), memoryview(mass)
+    gap_m, current_A, voltage_V = op.gap_m, op.current_A, op.voltage_V
+    last = steps - 1
 
-    status, message, rows = "completed", "", len(t)
+    status, message, row = "completed", "", 0
     try:
-        inputs[:] = (op.voltage_V, rail_velocity[0], mass[0])
-        y = plant.start(start_s, inputs, plant_parameters)
-        for k in range(len(t)):
-            row = data[k]
-            gap, current, velocity = y
-            if not (np.isfinite(gap) and np.isfinite(current) and np.isfinite(velocity)):
+        y = plant.start(start_s, np.array([voltage_V, rail_at[0], mass_at[0]]),
+                        plant_parameters)
+        gap, current, velocity = y.tolist()
+        for k in range(steps):
+            if not (isfinite(gap) and isfinite(current) and isfinite(velocity)):
+                t_k = start_s + step_s * k
                 raise SimulationError(
-                    f"the plant output went non-finite at t = {t[k]:.6g} s "
-                    f"(gap {gap}, current {current}, velocity {velocity})", t[k])
-            x[0] = current - op.current_A
+                    f"the plant output went non-finite at t = {t_k:.6g} s "
+                    f"(gap {gap}, current {current}, velocity {velocity})", t_k)
+            gap_dev = gap - gap_m
+            x[0] = current - current_A
             x[1] = velocity
-            x[2] = gap - op.gap_m
-            u = controller.output(x)
-            row[1:4] = y
-            row[4] = op.voltage_V + u
-            row[7] = x[2]
-            row[8] = u
-            row[9:9 + n_hat] = controller.d_hat
-            if k + 1 == len(t):
+            x[2] = gap_dev
+            u = advance()
+            if k % record_every == 0:
+                at = width * row
+                record[at + 1] = gap
+                record[at + 2] = current
+                record[at + 3] = velocity
+                record[at + 8:at + 9 + n_hat] = applied  # u_coil, d_hat_1.. are adjacent
+                row += 1
+            if k == last:
                 break
-            inputs[0] = op.voltage_V + u
-            inputs[1] = rail_velocity[k]
-            inputs[2] = mass[k]
-            y = plant.step(t[k], step_s, inputs)
+            gap, current, velocity = step_values(
+                start_s + step_s * k, step_s, voltage_V + u, rail_at[k], mass_at[k])
     except SimulationError as e:
-        status, message = "error", str(e)
-        reached = np.nonzero(np.isfinite(data[:, _COL["gap"]]))[0]
-        rows = int(reached[-1]) + 1 if len(reached) else 0
+        status, message, rows = "error", str(e), row
+    else:
+        rows = len(data)
+    # columns that follow from recorded ones, computed once (the same doubles as per step)
+    data[:rows, _COL["voltage"]] = voltage_V + data[:rows, _COL["u_coil"]]
+    data[:rows, _COL["gap_dev"]] = data[:rows, _COL["gap"]] - gap_m
     if n_hat == 0:
         data[:, 9:12] = 0.0
     return Trajectory(data=data[:rows], status=status, message=message,
                       limited_steps=controller.limited_steps)
+
+
+def _values_step(plant) -> Callable[[float, float, float, float, float], tuple]:
+    """`FmuPlant.step_values` for a plant that only has `step(t, h, inputs) -> array`."""
+    inputs = np.empty(3)
+
+    def step_values(t_s: float, step_s: float, voltage: float, rail_velocity: float,
+                    mass: float) -> tuple:
+        inputs[0], inputs[1], inputs[2] = voltage, rail_velocity, mass
+        return tuple(plant.step(t_s, step_s, inputs).tolist())
+
+    return step_values

@@ -2,12 +2,19 @@
 
 Names are resolved to value references once, when the plant is opened; per step the master only
 sets three inputs, advances, and reads three outputs (all SI, converted with the roles' scales).
+
+Those three calls per step (set, doStep, get) go straight to the FMU's C functions through
+ctypes, with the value references, value buffers and arguments made once (`_RawCalls`): FMPy's
+wrappers build new ctypes arrays and lists on every call, which costs several times the C call.
+Everything else (instantiate, initialise, reset, Model Exchange) goes through FMPy.
 """
 
 from __future__ import annotations
 
 import os
-from ctypes import byref
+from collections.abc import Callable
+from ctypes import byref, c_bool, c_double, c_int, c_size_t, c_uint32, c_void_p
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -95,7 +102,12 @@ class FmuPlant:
             os.chdir(cwd)
         self.is_fmi2 = md.fmiVersion.startswith("2.")
         self._set = self.fmu.setReal if self.is_fmi2 else self.fmu.setFloat64
-        self._get = self.fmu.getReal if self.is_fmi2 else self.fmu.getFloat64
+        self._raw = _RawCalls(self.fmu, self.is_fmi2, kind == "cs", self._in.vrs,
+                              self._out.vrs)
+        if kind == "cs":
+            # A closure instead of the method: it reads its buffers and FMI handles as cell
+            # variables, not attributes, which saves ~0.2 µs of a ~3 µs step.
+            self.step_values = _cs_step_values(self)
         self._solver = None
         self.time_s = float("nan")
 
@@ -152,23 +164,52 @@ class FmuPlant:
 
     def step(self, t_s: float, step_s: float, inputs_si: np.ndarray) -> np.ndarray:
         """Hold inputs over [t, t + h], advance, and return the SI outputs at t + h."""
+        mass = inputs_si[2] if len(inputs_si) > 2 else 0.0
+        return np.array(self.step_values(t_s, step_s, inputs_si[0], inputs_si[1], mass))
+
+    def step_values(self, t_s: float, step_s: float, voltage: float, rail_velocity: float,
+                    mass: float) -> tuple[float, float, float]:
+        """`step` on Python floats: (gap, current, velocity) in SI at t + h.
+
+        The master's hot path: no array is made. mass is ignored if the plant has no mass input.
+        (A Co-Simulation plant replaces this method by `_cs_step_values`'s closure.)
+        """
+        raw = self._raw
+        raw.in_values[0], raw.in_values[1], raw.in_values[2] = self._in.to_fmu_values(
+            voltage, rail_velocity, mass)
+        status = raw.set_inputs()
+        if status > _WARNING:
+            self._failed(raw.set_name, status, "step", t_s)
         self.time_s = t_s
         with self._fmi_errors("step"):
-            self.set_inputs(inputs_si)
-            if self.kind == "cs":
-                self.fmu.doStep(t_s, step_s)
-            else:
-                self._integrate(t_s, t_s + step_s)
+            self._integrate(t_s, t_s + step_s)
         self.time_s = t_s + step_s
-        return self.outputs()
+        status = raw.get_outputs()
+        if status > _WARNING:
+            self._failed(raw.get_name, status, "reading outputs", self.time_s)
+        return self._out.to_si_values(raw.out_values)
 
     def set_inputs(self, inputs_si: np.ndarray) -> None:
         """Voltage, rail velocity (and mass, where mapped) in SI."""
-        self._set(self._in.vrs, self._in.to_fmu(inputs_si))
+        raw = self._raw
+        raw.in_values[: raw.n_in] = self._in.to_fmu(inputs_si)
+        status = raw.set_inputs()
+        if status > _WARNING:
+            self._failed(raw.set_name, status, "setting inputs", self.time_s)
 
     def outputs(self) -> np.ndarray:
-        with self._fmi_errors("reading outputs"):
-            return self._out.to_si(self._get(self._out.vrs))
+        raw = self._raw
+        status = raw.get_outputs()
+        if status > _WARNING:
+            self._failed(raw.get_name, status, "reading outputs", self.time_s)
+        return self._out.to_si(list(raw.out_values))
+
+    def _failed(self, function: str, status: int, what: str, t_s: float) -> None:
+        """A raw call's error status as FMPy would raise it, turned into the same
+        SimulationError (call, time and FMU log) as every wrapped call."""
+        self.time_s = t_s
+        with self._fmi_errors(what):
+            raise FMICallException(function=function, status=status)
 
     def reset(self) -> None:
         """Back to the instantiated state (fmiReset), ready for another `start`: a sweep reuses
@@ -269,6 +310,89 @@ class _FmiErrors:
         return False
 
 
+_WARNING = 1  # fmi2Warning = fmi3Warning: a warning is logged and the run goes on
+
+
+class _RawCalls:
+    """Set inputs, doStep and get outputs through ctypes, with every argument made once.
+
+    `dll[name]` is a new function object (FMPy keeps its own, with argtypes, on `dll.name`);
+    without argtypes ctypes passes the prepared ctypes objects as they are, which is the
+    cheapest call it has. Only the values in `in_values`, `now` and `step` change per step.
+    """
+
+    def __init__(self, fmu, is_fmi2: bool, cs: bool, in_vrs: list[int], out_vrs: list[int]
+                 ) -> None:
+        instance = c_void_p(fmu.component)
+        self.n_in = len(in_vrs)
+        # three slots even without a mass input: the FMU reads only the first n_in
+        self.in_values = (c_double * 3)()
+        self.out_values = (c_double * len(out_vrs))()
+        in_refs = (c_uint32 * self.n_in)(*in_vrs)
+        out_refs = (c_uint32 * len(out_vrs))(*out_vrs)
+        n_in, n_out = c_size_t(self.n_in), c_size_t(len(out_vrs))
+        self.now, self.step = c_double(), c_double()
+        if is_fmi2:
+            self.set_name, self.get_name, self.do_step_name = (
+                "fmi2SetReal", "fmi2GetReal", "fmi2DoStep")
+            set_args = (instance, in_refs, n_in, self.in_values)
+            get_args = (instance, out_refs, n_out, self.out_values)
+            # noSetFMUStatePriorToCurrentPoint = fmi2True, as FMPy's doStep passes it
+            step_args = (instance, self.now, self.step, c_int(1))
+        else:
+            self.set_name, self.get_name, self.do_step_name = (
+                "fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep")
+            set_args = (instance, in_refs, n_in, self.in_values, n_in)
+            get_args = (instance, out_refs, n_out, self.out_values, n_out)
+            # the flags fmi3DoStep returns are not used, as with FMPy's doStep before
+            self._flags = (c_bool(), c_bool(), c_bool(), c_double())
+            step_args = (instance, self.now, self.step, c_bool(True),
+                         *(byref(flag) for flag in self._flags))
+        # partial: the bound arguments are passed from C, without a Python frame per call
+        self.set_inputs = partial(_c_function(fmu, self.set_name), *set_args)
+        self.get_outputs = partial(_c_function(fmu, self.get_name), *get_args)
+        if cs:  # a Model Exchange-only FMU has no doStep
+            self.do_step = partial(_c_function(fmu, self.do_step_name), *step_args)
+
+
+def _c_function(fmu, name: str):
+    function = fmu.dll[name]
+    function.restype = c_int  # every FMI function used here returns its status
+    return function
+
+
+def _cs_step_values(plant: FmuPlant) -> Callable[[float, float, float, float, float],
+                                                  tuple[float, float, float]]:
+    """FmuPlant.step_values for Co-Simulation: set inputs, doStep, get outputs (raw calls)."""
+    raw, port_in, port_out = plant._raw, plant._in, plant._out
+    values, y, now, step = raw.in_values, raw.out_values, raw.now, raw.step
+    set_inputs, do_step, get_outputs = raw.set_inputs, raw.do_step, raw.get_outputs
+    failed = plant._failed
+    convert_in, convert_out = not port_in.identity, not port_out.identity
+
+    def step_values(t_s: float, step_s: float, voltage: float, rail_velocity: float,
+                    mass: float) -> tuple[float, float, float]:
+        if convert_in:
+            voltage, rail_velocity, mass = port_in.to_fmu_values(voltage, rail_velocity, mass)
+        values[0], values[1], values[2] = voltage, rail_velocity, mass
+        status = set_inputs()
+        if status > _WARNING:
+            failed(raw.set_name, status, "step", t_s)
+        now.value, step.value = t_s, step_s
+        status = do_step()
+        if status > _WARNING:
+            failed(raw.do_step_name, status, "step", t_s)
+        plant.time_s = t_s + step_s
+        status = get_outputs()
+        if status > _WARNING:
+            failed(raw.get_name, status, "reading outputs", t_s + step_s)
+        if convert_out:
+            return port_out.to_si_values(y)
+        return y[0], y[1], y[2]
+
+    return step_values
+
+
 class _Port:
     """Value references and SI conversion of a group of roles, resolved once."""
 
@@ -276,6 +400,23 @@ class _Port:
         self.vrs = [r.value_reference for r in roles]
         self.scale = np.array([r.scale for r in roles])
         self.offset = np.array([r.offset for r in roles])
+        # The same numbers as Python floats for the per-step arithmetic (IEEE results are the
+        # same as numpy's elementwise ones, without making arrays).
+        self.scale_f = self.scale.tolist() + [1.0] * (3 - len(roles))
+        self.offset_f = self.offset.tolist() + [0.0] * (3 - len(roles))
+        # SI already (the project's own plant): skip the arithmetic, whose result would be
+        # the same value (x·1 + 0 = x; only a −0.0 output would come out as +0.0 through it)
+        self.identity = all(r.scale == 1.0 and r.offset == 0.0 for r in roles)
+
+    def to_fmu_values(self, *si: float) -> tuple[float, ...]:
+        """to_fmu on Python floats (three: voltage, rail velocity, mass), the same doubles."""
+        s, o = self.scale_f, self.offset_f
+        return (si[0] - o[0]) / s[0], (si[1] - o[1]) / s[1], (si[2] - o[2]) / s[2]
+
+    def to_si_values(self, values) -> tuple[float, float, float]:
+        """to_si on three Python floats (gap, current, velocity), the same doubles."""
+        s, o = self.scale_f, self.offset_f
+        return s[0] * values[0] + o[0], s[1] * values[1] + o[1], s[2] * values[2] + o[2]
 
     def to_fmu(self, si: np.ndarray) -> list[float]:
         return ((si[: len(self.vrs)] - self.offset) / self.scale).tolist()

@@ -101,12 +101,14 @@ def run_on(
     plant_parameters: dict[str, float] | None = None,
     model: LinearModel | None = None,
     design_parameters: PlantParameters = PAPER,
+    record_every: int = 1,
 ) -> RunResult:
     """One closed loop on an open plant (which is started here; reset it between runs).
 
     plant_parameters: FMU start values for this run only (the plant is perturbed, the
     controller is not). model: the linear model to design from; default, the paper's analytic
-    model at design_parameters.
+    model at design_parameters. record_every: keep every n-th communication point (the loop
+    still steps at step_s; the metrics are computed from the kept rows).
     """
     if controller not in CONTROLLERS:
         raise ConfigError(
@@ -130,7 +132,8 @@ def run_on(
         "rtol": plant.rtol, "voltage_limit_V": ctrl.u_limit_V, "linear_model": model.source,
         "design_parameters": params.as_dict(), "plant_parameters": plant_parameters or {},
     }
-    traj = simulate(plant, ctrl, sc, start_s, stop_s, step_s, plant_parameters)
+    traj = simulate(plant, ctrl, sc, start_s, stop_s, step_s, plant_parameters,
+                    record_every=record_every)
     metrics = compute_metrics(traj["time"], traj["gap_dev"], traj["u_coil"], traj["velocity"],
                               sc.start_s)
     return RunResult(

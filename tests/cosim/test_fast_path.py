@@ -1,0 +1,185 @@
+"""The master's hot path: raw FMI calls, the fused controller update, decimated recording.
+
+Each is checked against the straightforward way (FMPy's wrappers, the controller's three
+products, recording every step), bit for bit where the arithmetic is the same.
+"""
+
+from __future__ import annotations
+
+import tracemalloc
+
+import numpy as np
+import pytest
+from faults import FAULT_INTERFACE, fault_fmus_in, fault_parameters
+
+from controllers import design_controller, paper_model
+from cosim.errors import ConfigError, SimulationError
+from cosim.interface import own_plant_interface
+from cosim.master import COLUMNS, simulate
+from cosim.plant import FmuPlant
+from cosim.scenarios import make_scenario
+from fmu.parameters import PAPER
+
+STEP_S = 1e-3
+FAULT_S = 0.05
+INTERFACE = own_plant_interface(PAPER)
+
+
+@pytest.fixture(scope="module")
+def faulty(tmp_path_factory):
+    return fault_fmus_in(tmp_path_factory.getbasetemp())
+
+
+def closed_loop(path, stop_s: float = 0.5, kind: str = "cs", voltage_limit=None, **options):
+    scenario = make_scenario("track", nominal_mass_kg=PAPER.Ms)
+    ctrl = design_controller("dobc", paper_model(PAPER), STEP_S, u_limit_V=voltage_limit)
+    with FmuPlant(path, INTERFACE, kind=kind) as plant:
+        return simulate(plant, ctrl, scenario, 0.0, stop_s, STEP_S, **options), ctrl
+
+
+def reference_loop(path, ctrl, stop_s: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """The closed loop the straightforward way: FMPy's wrappers, and the controller's
+    equations as written in controllers/discrete.py, one product each."""
+    scenario = make_scenario("track", nominal_mass_kg=PAPER.Ms)
+    steps = round(stop_s / STEP_S)
+    t = STEP_S * np.arange(steps + 1)
+    rail, mass = scenario.sample(t, STEP_S)
+    xc, limited, rows = np.zeros(ctrl.Ac.shape[0]), 0, []
+    with FmuPlant(path, INTERFACE) as plant:
+        y = plant.start(0.0, np.array([PAPER.Vo, rail[0], mass[0]]))
+        for k in range(steps + 1):
+            x = np.array([y[1] - PAPER.Io, y[2], y[0] - PAPER.Go])
+            u = float(ctrl.Cu @ xc + ctrl.Du @ x)
+            if ctrl.u_limit_V is not None and abs(u) > ctrl.u_limit_V:
+                u, limited = float(np.clip(u, -ctrl.u_limit_V, ctrl.u_limit_V)), limited + 1
+            rows.append([*y, u, *(ctrl.Cd @ xc + ctrl.Dd @ x)])
+            xc = ctrl.Ac @ xc + ctrl.Bx @ x + ctrl.Bu * u
+            if k < steps:
+                plant.fmu.setReal(plant._in.vrs, [PAPER.Vo + u, rail[k], mass[k]])
+                plant.fmu.doStep(t[k], STEP_S)
+                y = np.array(plant.fmu.getReal(plant._out.vrs))
+    rows = np.array(rows)
+    return rows[:, :4], rows[:, 4:], limited
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_raw_calls_give_the_fmpy_wrappers_outputs_bit_for_bit(fmus, version):
+    path = fmus.for_version(version)
+    traj, _ = closed_loop(path)
+    assert traj.status == "completed", traj.message
+    with FmuPlant(path, INTERFACE) as plant:  # the same inputs through FMPy's own methods
+        fmu = plant.fmu
+        get = fmu.getReal if version == 2 else fmu.getFloat64
+        set_ = fmu.setReal if version == 2 else fmu.setFloat64
+        vr_in = plant._in.vrs
+        vr_out = plant._out.vrs
+        plant.start(0.0, np.array([PAPER.Vo, 0.0, PAPER.Ms]))
+        wrapped = [get(vr_out)]
+        inputs = traj.data[:, [COLUMNS.index(c) for c in ("voltage", "rail_velocity", "mass")]]
+        for k in range(len(traj.data) - 1):
+            set_(vr_in, inputs[k].tolist())
+            fmu.doStep(traj["time"][k], STEP_S)
+            wrapped.append(get(vr_out))
+    assert np.array(wrapped).tobytes() == traj.data[:, 1:4].tobytes()
+
+
+def test_public_step_is_the_raw_path(fmus):
+    u = np.array([PAPER.Vo + 5.0, 0.01, PAPER.Ms])
+    with FmuPlant(fmus.fmi2, INTERFACE) as a, FmuPlant(fmus.fmi2, INTERFACE) as b:
+        a.start(0.0, u)
+        b.start(0.0, u)
+        for k in range(50):
+            y_array = a.step(k * STEP_S, STEP_S, u)
+            y_values = b.step_values(k * STEP_S, STEP_S, *u.tolist())
+            assert y_array.tolist() == list(y_values)
+        assert a.outputs().tolist() == list(y_values)
+        assert a.time_s == b.time_s == pytest.approx(50 * STEP_S, abs=1e-15)
+
+
+@pytest.mark.parametrize("voltage_limit", [None, 30.0])  # 30 V: saturated in 674 steps
+def test_fused_controller_moves_the_track_run_by_rounding_only(fmus, voltage_limit):
+    # F·[xc; x] sums the same terms as the three products in another order (and a saturated
+    # step adds Bu·(u_applied − u)): the difference is rounding. 1e-12 m is the issue's bound
+    # for the gap; u is a difference of terms of ~1e3 V, so its rounding is ~1e-13 V, and the
+    # loop amplifies it a little.
+    traj, ctrl = closed_loop(fmus.fmi2, stop_s=5.0, voltage_limit=voltage_limit)
+    assert traj.status == "completed", traj.message
+    plant_u, d_hat, limited = reference_loop(fmus.fmi2, ctrl, stop_s=5.0)
+    assert np.abs(traj["gap"] - plant_u[:, 0]).max() <= 1e-12
+    np.testing.assert_allclose(traj["u_coil"], plant_u[:, 3], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(traj.data[:, 9:12], d_hat, rtol=1e-9, atol=1e-12)
+    assert ctrl.limited_steps == limited
+    if voltage_limit is not None:  # the limit was reached, and the loop still held
+        assert limited > 0 and np.abs(traj["u_coil"]).max() == voltage_limit
+    x = np.column_stack([traj["current"] - PAPER.Io, traj["velocity"], traj["gap_dev"]])
+    ctrl.reset()  # the public output(x) is the same update as the master's advance()
+    assert [ctrl.output(row) for row in x] == traj["u_coil"].tolist()
+
+
+@pytest.mark.parametrize("every", [1, 7, 1000])
+def test_decimation_records_every_nth_row_exactly(fmus, every):
+    full, _ = closed_loop(fmus.fmi2)
+    kept, _ = closed_loop(fmus.fmi2, record_every=every)
+    assert kept.data.shape == (len(range(0, len(full.data), every)), len(COLUMNS))
+    assert kept.data.tobytes() == full.data[::every].tobytes()
+
+
+@pytest.mark.parametrize("every", [0, -1, 1.5])
+def test_decimation_must_be_a_whole_number(fmus, every):
+    with pytest.raises(ConfigError, match="record_every"):
+        closed_loop(fmus.fmi2, record_every=every)
+
+
+def test_model_exchange_goes_through_the_same_loop(fmus):
+    cs, _ = closed_loop(fmus.fmi2, stop_s=0.2)
+    me, _ = closed_loop(fmus.fmi2, stop_s=0.2, kind="me")
+    assert me.status == "completed", me.message
+    # CVode against the embedded solver, both at rtol 1e-10 (the regression tolerance)
+    np.testing.assert_allclose(me["gap"], cs["gap"], rtol=0, atol=2e-7)
+
+
+@pytest.mark.parametrize("call,function,what", [
+    ("doStep", "fmi2DoStep", "step"),
+    ("getReal", "fmi2GetReal", "reading outputs"),
+])
+def test_an_error_status_from_a_raw_call_is_a_simulation_error_with_the_log(
+        faulty, call, function, what):
+    u = np.array([100.0, 0.0, 1000.0])
+    with FmuPlant(faulty.fmu, FAULT_INTERFACE) as plant:
+        with pytest.raises(SimulationError) as e:
+            plant.start(0.0, u, fault_parameters("error", FAULT_S, call))
+            for k in range(100):
+                plant.step_values(k * STEP_S, STEP_S, *u.tolist())
+    message = str(e.value)
+    assert message.startswith(f"MaglevFaults.fmu: {function} returned an error during {what}")
+    assert "the FMU said:\n" in message and f"[Error] {function} returns Error" in message
+    assert e.value.time_s is not None
+
+
+def test_a_warning_from_a_raw_call_is_logged_and_the_run_goes_on(faulty):
+    u = np.array([100.0, 0.0, 1000.0])
+    with FmuPlant(faulty.fmu, FAULT_INTERFACE) as plant:
+        plant.start(0.0, u, fault_parameters("warning", FAULT_S))
+        for k in range(100):
+            plant.step_values(k * STEP_S, STEP_S, *u.tolist())
+        assert plant.time_s == pytest.approx(0.1, abs=1e-12)
+        assert any("[Warning]" in m for m in plant.log.messages)
+
+
+def test_memory_is_the_recording_and_the_sampled_scenario(fmus):
+    # Everything per step is preallocated: the peak is the recording (12 columns) plus the
+    # time grid and the scenario sampled on it (3 columns, with their temporaries while they
+    # are computed), not a growing list; 64 kB covers the fixed part.
+    scenario = make_scenario("track", nominal_mass_kg=PAPER.Ms)
+    ctrl = design_controller("dobc", paper_model(PAPER), STEP_S)
+    steps = 50_000
+    with FmuPlant(fmus.fmi2, INTERFACE) as plant:
+        simulate(plant, ctrl, scenario, 0.0, 0.01, STEP_S)
+        plant.reset()
+        tracemalloc.start()
+        traj = simulate(plant, ctrl, scenario, 0.0, steps * STEP_S, STEP_S, record_every=10)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+    assert traj.status == "completed"
+    grid_bytes = 8 * (steps + 1)
+    assert peak < traj.data.nbytes + 8 * grid_bytes + 64_000
