@@ -180,8 +180,6 @@ def test_every_cli_outcome_is_an_exit_code_not_a_traceback(tmp_path, args):
     assert "Traceback" not in stderr.getvalue()
 
 
-@pytest.mark.xfail(reason="needs cli.py/master.py validation: the number of steps and the "
-                   "seed are not checked before use", strict=True)
 @pytest.mark.parametrize("args", [["--stop", "inf"], ["--stop", "1e308"],
                                   ["--step", "1e-300", "--stop", "0.01"],
                                   ["--stop", "0.01", "--scenario", "random", "--seed", "-5"]])
