@@ -45,6 +45,13 @@ _INTERFACE_TAGS = {"cs": ("CoSimulation", "Co-Simulation"),
 def check_fmu_archive(path: str | os.PathLike, kind: str = "cs") -> None:
     """Raise PlantError unless `path` is an FMU that is safe to extract and has a binary of
     interface `kind` ("cs" or "me") for this platform."""
+    description, names = check_archive_safety(path)
+    _check_description(description, names, Path(path).name, kind)
+
+
+def check_archive_safety(path: str | os.PathLike) -> tuple[ET.Element, set[str]]:
+    """Raise PlantError unless `path` is a ZIP archive that is safe to read and extract, with a
+    well-formed model description; returns that description's root and the entry names."""
     path = Path(path)
     name = path.name
     if not path.is_file():
@@ -62,7 +69,7 @@ def check_fmu_archive(path: str | os.PathLike, kind: str = "cs") -> None:
     except (OSError, EOFError, NotImplementedError, RuntimeError) as e:
         raise PlantError(f"{name} cannot be read as a ZIP archive ({e}): download or build it "
                          "again") from None
-    _check_description(description, {i.filename for i in infos}, name, kind)
+    return description, {i.filename for i in infos}
 
 
 def safe_extract(path: str | os.PathLike, kind: str = "cs") -> Path:

@@ -12,13 +12,13 @@ Everything else (instantiate, initialise, reset, Model Exchange) goes through FM
 from __future__ import annotations
 
 import os
+import shutil
 from collections.abc import Callable
 from ctypes import byref, c_bool, c_double, c_int, c_size_t, c_uint32, c_void_p
 from functools import partial
 from pathlib import Path
 
 import numpy as np
-from fmpy import extract
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Model,
@@ -30,6 +30,7 @@ from fmpy.fmi2 import (
 )
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 
+from cosim.archive import safe_extract
 from cosim.errors import PlantError, SimulationError
 from cosim.interface import PlantInterface, Signal
 from cosim.plant_check import ResolvedRole, inspect_plant
@@ -85,8 +86,8 @@ class FmuPlant:
         self._par_vrs, self._par_values = _parameter_refs(interface.parameters, variables,
                                                           self.path.name)
         cwd = os.getcwd()  # FMPy may leave the working directory changed if loading fails
+        self._unzipdir = str(safe_extract(self.path, kind))
         try:
-            self._unzipdir = extract(str(self.path))
             args = dict(guid=md.guid, unzipDirectory=self._unzipdir,
                         modelIdentifier=type_.modelIdentifier, instanceName=instance_name)
             is2 = md.fmiVersion.startswith("2.")
@@ -94,12 +95,14 @@ class FmuPlant:
                    ("me", True): FMU2Model, ("me", False): FMU3Model}[(kind, is2)]
             self.fmu = cls(**args)
             self._instantiate(is2)
-        except PlantError:
-            raise
         except Exception as e:
+            shutil.rmtree(self._unzipdir, ignore_errors=True)
+            if isinstance(e, PlantError):
+                raise
             raise PlantError(f"cannot load {self.path.name}: {e}") from e
         finally:
             os.chdir(cwd)
+        self._closed = False
         self.is_fmi2 = md.fmiVersion.startswith("2.")
         self._set = self.fmu.setReal if self.is_fmi2 else self.fmu.setFloat64
         self._raw = _RawCalls(self.fmu, self.is_fmi2, kind == "cs", self._in.vrs,
@@ -220,6 +223,10 @@ class FmuPlant:
         self.log.messages.clear()
 
     def close(self) -> None:
+        """Terminate, free the instance and the library, and delete the extracted files."""
+        if self._closed:
+            return
+        self._closed = True
         try:
             self.fmu.terminate()
         except Exception:  # an FMU in its error state may refuse to terminate; free it anyway
@@ -228,6 +235,7 @@ class FmuPlant:
             self.fmu.freeInstance()
         except Exception:
             pass
+        shutil.rmtree(self._unzipdir, ignore_errors=True)
 
     def __enter__(self) -> FmuPlant:
         return self

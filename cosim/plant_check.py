@@ -13,6 +13,7 @@ from pathlib import Path
 import fmpy
 from fmpy import read_model_description
 
+from cosim.archive import check_archive_safety
 from cosim.errors import PlantError
 from cosim.interface import INPUT_ROLES, OUTPUT_ROLES, PlantInterface
 from cosim.units import role_conversion
@@ -77,6 +78,11 @@ def inspect_plant(fmu: str | Path, interface: PlantInterface, kind: str) -> Plan
     report = PlantReport(fmu=fmu)
     if not fmu.is_file():
         report.problems.append(f"plant FMU {fmu} does not exist: check the path")
+        return report
+    try:
+        check_archive_safety(fmu)  # before FMPy parses or extracts anything from it
+    except PlantError as e:
+        report.problems.append(str(e))
         return report
     try:
         md = read_model_description(str(fmu))

@@ -116,7 +116,31 @@ def test_fmpy_extract_keeps_dotdot_entries_inside_its_folder(good, tmp_path):
 
 
 def test_fmu_plant_reports_a_truncated_archive_as_plant_error(good, tmp_path):
-    # already today: FmuPlant turns FMPy's bare exception into a PlantError naming the file
+    # the archive check runs before FMPy reads anything: one PlantError naming the file
     bad = archives.truncated(good, tmp_path / "Bad.fmu")
-    with pytest.raises(PlantError, match="cannot read Bad.fmu as an FMU"):
+    with pytest.raises(PlantError, match="Bad.fmu is not a readable FMU .*truncated"):
         FmuPlant(bad, FAULT_INTERFACE)
+
+
+@pytest.mark.parametrize("make", ["dotdot_entry", "symlink_entry", "zip_bomb", "entity_expansion"])
+def test_fmu_plant_and_check_plant_refuse_a_hostile_archive_before_extracting(good, tmp_path,
+                                                                              make):
+    from cosim.plant_check import inspect_plant
+
+    maker = getattr(archives, make)
+    bad = maker(good, tmp_path / "Hostile.fmu")
+    before = set(Path(tempfile.gettempdir()).glob("maglev-fmu-*"))
+    with pytest.raises(PlantError, match="Hostile.fmu"):
+        FmuPlant(bad, FAULT_INTERFACE)
+    report = inspect_plant(bad, FAULT_INTERFACE, "cs")
+    assert len(report.problems) == 1 and "Hostile.fmu" in report.problems[0]
+    assert set(Path(tempfile.gettempdir()).glob("maglev-fmu-*")) == before  # nothing extracted
+
+
+def test_closing_a_plant_deletes_its_extracted_files(good):
+    plant = FmuPlant(good, FAULT_INTERFACE)
+    folder = Path(plant._unzipdir)
+    assert (folder / "modelDescription.xml").is_file()
+    plant.close()
+    plant.close()  # twice is harmless
+    assert not folder.exists()
