@@ -115,10 +115,7 @@ def simulate(
         gap, current, velocity = y.tolist()
         for k in range(steps):
             if not (isfinite(gap) and isfinite(current) and isfinite(velocity)):
-                t_k = start_s + step_s * k
-                raise SimulationError(
-                    f"the plant output went non-finite at t = {t_k:.6g} s "
-                    f"(gap {gap}, current {current}, velocity {velocity})", t_k)
+                raise _non_finite(plant, start_s + step_s * k, (gap, current, velocity))
             gap_dev = gap - gap_m
             x[0] = current - current_A
             x[1] = velocity
@@ -146,6 +143,14 @@ def simulate(
         data[:, 9:12] = 0.0
     return Trajectory(data=data[:rows], status=status, message=message,
                       limited_steps=controller.limited_steps)
+
+
+def _non_finite(plant, t_s: float, outputs: tuple[float, float, float]) -> SimulationError:
+    """Which output went NaN or infinite, by FMU variable and role, and when."""
+    signals = plant.interface.outputs()
+    role, value = next((r, v) for r, v in zip(signals, outputs, strict=True) if not isfinite(v))
+    return SimulationError(f"{plant.path.name}: output {signals[role].name} ({role}) is {value} "
+                           f"at t = {t_s:.6g} s", t_s)
 
 
 def _values_step(plant) -> Callable[[float, float, float, float, float], tuple]:

@@ -105,8 +105,12 @@ class FmuPlant:
         self._closed = False
         self.is_fmi2 = md.fmiVersion.startswith("2.")
         self._set = self.fmu.setReal if self.is_fmi2 else self.fmu.setFloat64
+        # A discarded step can be redone shorter only by an FMU that restores its state and
+        # takes any step size (FMI: canGetAndSetFMUstate, canHandleVariableCommunication...).
+        redo = kind == "cs" and bool(type_.canGetAndSetFMUstate
+                                     and type_.canHandleVariableCommunicationStepSize)
         self._raw = _RawCalls(self.fmu, self.is_fmi2, kind == "cs", self._in.vrs,
-                              self._out.vrs)
+                              self._out.vrs, redo)
         if kind == "cs":
             # A closure instead of the method: it reads its buffers and FMI handles as cell
             # variables, not attributes, which saves ~0.2 µs of a ~3 µs step.
@@ -207,6 +211,44 @@ class FmuPlant:
             self._failed(raw.get_name, status, "reading outputs", self.time_s)
         return self._out.to_si(list(raw.out_values))
 
+    def _redo_discarded(self, t_s: float, step_s: float) -> None:
+        """doStep returned Discard: go back to t_s and cover the step in halves, each half
+        split again while it is discarded, down to step_s / MAX_SPLIT; then give up."""
+        raw, name = self._raw, self.path.name
+        self.time_s = t_s
+        if raw.save_state is None:
+            raise SimulationError(
+                f"{name}: {raw.do_step_name} discarded the step at t = {t_s:.6g} s and the FMU "
+                "cannot redo it shorter (it does not declare both canGetAndSetFMUstate and "
+                "canHandleVariableCommunicationStepSize)" + self._log_tail(), t_s)
+        h_min = step_s / MAX_SPLIT
+
+        def cover(t: float, h: float) -> None:  # the saved state is the one at t
+            self._checked(raw.restore_state(), raw.restore_name, t)
+            half = h / 2
+            if half < h_min:
+                raise SimulationError(
+                    f"{name}: {raw.do_step_name} discarded the step at t = {t_s:.6g} s even "
+                    f"when split to h = {2 * half:.3g} s" + self._log_tail(), t_s)
+            for t_sub in (t, t + half):
+                self._checked(raw.save_state(), raw.save_name, t_sub)
+                raw.now.value, raw.step.value = t_sub, half
+                status = raw.do_step()
+                if status == _DISCARD:
+                    cover(t_sub, half)
+                else:
+                    self._checked(status, raw.do_step_name, t_sub)
+
+        cover(t_s, step_s)
+
+    def _checked(self, status: int, function: str, t_s: float) -> None:
+        if status > _WARNING:
+            self._failed(function, status, "step", t_s)
+
+    def _log_tail(self) -> str:
+        log = self.log.tail()
+        return f"; the FMU said:\n{log}" if log else ""
+
     def _failed(self, function: str, status: int, what: str, t_s: float) -> None:
         """A raw call's error status as FMPy would raise it, turned into the same
         SimulationError (call, time and FMU log) as every wrapped call."""
@@ -231,6 +273,8 @@ class FmuPlant:
             self.fmu.terminate()
         except Exception:  # an FMU in its error state may refuse to terminate; free it anyway
             pass
+        if self._raw.save_state is not None and self._raw.state:
+            self._raw.free_state()
         try:
             self.fmu.freeInstance()
         except Exception:
@@ -309,16 +353,16 @@ class _FmiErrors:
     def __exit__(self, exc_type, exc, tb) -> bool:
         if exc_type is not None and issubclass(exc_type, FMICallException):
             p = self.plant
-            log = p.log.tail()
             raise SimulationError(
                 f"{p.path.name}: {exc.function} returned an error during {self.what} at "
-                f"t = {p.time_s:.6g} s" + (f"; the FMU said:\n{log}" if log else ""),
-                p.time_s,
+                f"t = {p.time_s:.6g} s" + p._log_tail(), p.time_s,
             ) from exc
         return False
 
 
 _WARNING = 1  # fmi2Warning = fmi3Warning: a warning is logged and the run goes on
+_DISCARD = 2  # fmi2Discard = fmi3Discard: the step was not done; a shorter one may be
+MAX_SPLIT = 64  # a discarded step is redone in halves down to 1/64 of the communication step
 
 
 class _RawCalls:
@@ -329,8 +373,8 @@ class _RawCalls:
     cheapest call it has. Only the values in `in_values`, `now` and `step` change per step.
     """
 
-    def __init__(self, fmu, is_fmi2: bool, cs: bool, in_vrs: list[int], out_vrs: list[int]
-                 ) -> None:
+    def __init__(self, fmu, is_fmi2: bool, cs: bool, in_vrs: list[int], out_vrs: list[int],
+                 redo: bool = False) -> None:
         instance = c_void_p(fmu.component)
         self.n_in = len(in_vrs)
         # three slots even without a mass input: the FMU reads only the first n_in
@@ -361,6 +405,20 @@ class _RawCalls:
         self.get_outputs = partial(_c_function(fmu, self.get_name), *get_args)
         if cs:  # a Model Exchange-only FMU has no doStep
             self.do_step = partial(_c_function(fmu, self.do_step_name), *step_args)
+        # with redo: the state before each step is saved (the FMU reuses one state object),
+        # so that a discarded step can be redone shorter from there
+        self.save_state = self.restore_state = None
+        if redo:
+            self.state = c_void_p()
+            self.save_name, self.restore_name, self.free_name = (
+                ("fmi2GetFMUstate", "fmi2SetFMUstate", "fmi2FreeFMUstate") if is_fmi2 else
+                ("fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState"))
+            self.save_state = partial(_c_function(fmu, self.save_name), instance,
+                                      byref(self.state))
+            self.restore_state = partial(_c_function(fmu, self.restore_name), instance,
+                                         self.state)
+            self.free_state = partial(_c_function(fmu, self.free_name), instance,
+                                      byref(self.state))
 
 
 def _c_function(fmu, name: str):
@@ -375,6 +433,7 @@ def _cs_step_values(plant: FmuPlant) -> Callable[[float, float, float, float, fl
     raw, port_in, port_out = plant._raw, plant._in, plant._out
     values, y, now, step = raw.in_values, raw.out_values, raw.now, raw.step
     set_inputs, do_step, get_outputs = raw.set_inputs, raw.do_step, raw.get_outputs
+    save_state = raw.save_state
     failed = plant._failed
     convert_in, convert_out = not port_in.identity, not port_out.identity
 
@@ -386,9 +445,15 @@ def _cs_step_values(plant: FmuPlant) -> Callable[[float, float, float, float, fl
         status = set_inputs()
         if status > _WARNING:
             failed(raw.set_name, status, "step", t_s)
+        if save_state is not None:
+            status = save_state()
+            if status > _WARNING:
+                failed(raw.save_name, status, "step", t_s)
         now.value, step.value = t_s, step_s
         status = do_step()
-        if status > _WARNING:
+        if status == _DISCARD:
+            plant._redo_discarded(t_s, step_s)
+        elif status > _WARNING:
             failed(raw.do_step_name, status, "step", t_s)
         plant.time_s = t_s + step_s
         status = get_outputs()

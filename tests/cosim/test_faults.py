@@ -22,7 +22,6 @@ from fmu.parameters import PAPER
 STEP_S = 1e-3
 FAULT_S = 0.05
 ROWS_TO_FAULT = round(FAULT_S / STEP_S) + 1  # t = 0 … FAULT_S: the step from FAULT_S fails
-INTEGRATION = "needs plant.py integration"
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +62,7 @@ def test_error_status_stops_the_run_with_the_fmu_log(faulty, fault, isolated):
 def test_nan_output_stops_the_run_at_the_first_non_finite_row(faulty, isolated):
     result, _ = run_fault(faulty.fmu, "nan", isolated)
     assert_stopped_at_the_fault(result)
-    assert f"non-finite at t = {FAULT_S + STEP_S:.6g} s" in result.message
+    assert f"output G (gap) is nan at t = {FAULT_S + STEP_S:.6g} s" in result.message
 
 
 def test_warning_status_is_logged_and_the_run_goes_on(faulty):
@@ -82,7 +81,6 @@ def test_a_crash_or_hang_keeps_the_rows_reached(faulty, fault, expected):
     assert f"t = {FAULT_S} s" in result.message
 
 
-@pytest.mark.xfail(reason=INTEGRATION, strict=True)
 def test_a_discarded_step_is_retried_in_smaller_steps(faulty):
     # doStep discards any step longer than 0.3 ms from FAULT_S on: halving 1 ms twice (0.25 ms)
     # gets through, so the run completes on the communication grid
@@ -92,7 +90,6 @@ def test_a_discarded_step_is_retried_in_smaller_steps(faulty):
     assert any("[Discard]" in line for line in log)
 
 
-@pytest.mark.xfail(reason=INTEGRATION, strict=True)
 def test_a_step_discarded_at_every_size_gives_up_at_the_limit(faulty):
     result, _ = run_fault(faulty.fmu, "discard", isolated=False)
     assert_stopped_at_the_fault(result)
@@ -100,7 +97,6 @@ def test_a_step_discarded_at_every_size_gives_up_at_the_limit(faulty):
             "split to h = ") in result.message
 
 
-@pytest.mark.xfail(reason=INTEGRATION, strict=True)
 def test_a_nan_output_is_named_by_variable_fmu_and_time(faulty):
     result, _ = run_fault(faulty.fmu, "nan", isolated=False)
     assert (f"MaglevFaults.fmu: output G (gap) is nan at t = {FAULT_S + STEP_S:.6g} s"
