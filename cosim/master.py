@@ -17,7 +17,7 @@ import numpy as np
 
 from controllers.discrete import DiscreteController
 from cosim.errors import ConfigError, SimulationError
-from cosim.interface import PlantInterface
+from cosim.interface import OperatingPoint, PlantInterface
 from cosim.plant import FmuPlant
 from cosim.scenarios import Scenario
 
@@ -69,7 +69,7 @@ def time_grid(start_s: float, stop_s: float, step_s: float) -> np.ndarray:
 def simulate(
     plant: FmuPlant, controller: DiscreteController, scenario: Scenario,
     start_s: float, stop_s: float, step_s: float, plant_parameters: dict | None = None,
-    record_every: int = 1,
+    record_every: int = 1, operating_point: OperatingPoint | None = None,
 ) -> Trajectory:
     """Run the closed loop; an FMU failure stops the run but keeps every row reached.
 
@@ -81,7 +81,7 @@ def simulate(
     t = time_grid(start_s, stop_s, step_s)
     steps = len(t)
     interface: PlantInterface = plant.interface
-    op = interface.operating_point
+    op = operating_point or interface.operating_point
     rail_velocity, mass = scenario.sample(t, step_s)
     # t_k = t0 + k·h is recomputed where needed (the same doubles as time_grid's), so that
     # the grid is not held beside the recording

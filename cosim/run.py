@@ -11,7 +11,7 @@ from pathlib import Path
 
 from controllers import CONTROLLERS, LinearModel, design_controller, paper_model
 from cosim.errors import ConfigError
-from cosim.interface import PlantInterface, own_plant_interface
+from cosim.interface import OperatingPoint, PlantInterface, own_plant_interface
 from cosim.master import Trajectory, simulate
 from cosim.metrics import compute_metrics, table_ii_checks, table_ii_limits
 from cosim.plant import INTERFACES, FmuPlant
@@ -102,8 +102,12 @@ def run_on(
     model: LinearModel | None = None,
     design_parameters: PlantParameters = PAPER,
     record_every: int = 1,
+    operating_point: OperatingPoint | None = None,
 ) -> RunResult:
     """One closed loop on an open plant (which is started here; reset it between runs).
+
+    operating_point: what the controller regulates about; default, the plant interface's
+    (a sweep that redesigns for perturbed parameters passes theirs).
 
     plant_parameters: FMU start values for this run only (the plant is perturbed, the
     controller is not). model: the linear model to design from; default, the paper's analytic
@@ -133,7 +137,7 @@ def run_on(
         "design_parameters": params.as_dict(), "plant_parameters": plant_parameters or {},
     }
     traj = simulate(plant, ctrl, sc, start_s, stop_s, step_s, plant_parameters,
-                    record_every=record_every)
+                    record_every=record_every, operating_point=operating_point)
     metrics = compute_metrics(traj["time"], traj["gap_dev"], traj["u_coil"], traj["velocity"],
                               sc.start_s)
     return RunResult(

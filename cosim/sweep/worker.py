@@ -14,7 +14,7 @@ import shutil
 import tempfile
 import threading
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -79,10 +79,10 @@ def _plant(fmu: Path, spec: dict, plant_map: Path | None):
             pm, kind, model = mapped_plant(plant_map, fmu, spec["interface"])
             plant = open_plant(pm.fmu, kind, spec["rtol"], plant_interface=pm.plant,
                                instance_name="sweep")
-            plants[key] = (plant, plant.interface, model, pm.design_parameters())
+            plants[key] = (plant, model, pm.design_parameters())
         else:
             plant = open_plant(fmu, spec["interface"], spec["rtol"], instance_name="sweep")
-            plants[key] = (plant, plant.interface, None, PAPER)
+            plants[key] = (plant, None, PAPER)
     else:
         try:
             plants[key][0].reset()
@@ -107,14 +107,10 @@ def run_case(fmu: Path, spec: dict, plant_map: Path | None = None,
     row: dict = {key: math.nan for key in METRICS} | {"actuator_limited_steps": 0}
     series = None
     try:
-        plant, interface, model, design = _plant(fmu, spec, plant_map)
+        plant, model, design = _plant(fmu, spec, plant_map)
         if spec["redesign"]:
             design = design.with_values(**spec["plant_parameters"])
             model = paper_model(design)
-        # The controller regulates about the operating point it was designed for.
-        plant.interface = replace(interface, operating_point=OperatingPoint(
-            gap_m=design.Go, current_A=design.Io, voltage_V=design.Vo)) if spec[
-            "redesign"] else interface
         result = run_on(
             plant, controller=spec["controller"], scenario=spec["scenario"],
             step_s=spec["step_s"], stop_s=spec["stop_s"], start_s=spec["start_s"],
@@ -122,6 +118,9 @@ def run_case(fmu: Path, spec: dict, plant_map: Path | None = None,
             integral_weight=spec["integral_weight"], scenario_options=spec["scenario_options"],
             plant_parameters=spec["plant_parameters"],
             model=model, design_parameters=design,
+            # the controller regulates about the operating point it was designed for
+            operating_point=OperatingPoint(gap_m=design.Go, current_A=design.Io,
+                                           voltage_V=design.Vo) if spec["redesign"] else None,
         )
         row |= {key: result.metrics[key] for key in METRICS}
         row["actuator_limited_steps"] = result.trajectory.limited_steps
