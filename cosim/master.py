@@ -41,11 +41,17 @@ class Trajectory:
         return self.data[:, _COL[name]]
 
 
+CHUNK_STEPS = 4096  # scenario samples made at a time: 64 kB, whatever the run's length
 MAX_STEPS = 100_000_000  # ~5 min of loop and ~2 GB of scenario samples: beyond, a typo
 
 
 def time_grid(start_s: float, stop_s: float, step_s: float) -> np.ndarray:
     """t_k = t0 + k·h (no accumulated drift); the stop time must be a whole number of steps."""
+    return start_s + step_s * np.arange(grid_size(start_s, stop_s, step_s), dtype=float)
+
+
+def grid_size(start_s: float, stop_s: float, step_s: float) -> int:
+    """The number of communication points of time_grid, checked, without making the grid."""
     for name, value in (("start", start_s), ("stop", stop_s), ("step", step_s)):
         if not np.isfinite(value):
             raise ConfigError(f"{name} time must be a finite number of seconds, got {value}")
@@ -63,7 +69,7 @@ def time_grid(start_s: float, stop_s: float, step_s: float) -> np.ndarray:
             f"stop time {stop_s} s is not a whole number of {step_s} s steps after {start_s} s: "
             f"use --stop {start_s + n * step_s:g}"
         )
-    return start_s + step_s * np.arange(n + 1)
+    return n + 1
 
 
 def simulate(
@@ -78,20 +84,29 @@ def simulate(
     """
     if not (isinstance(record_every, int) and record_every >= 1):
         raise ConfigError(f"record_every must be a whole number ≥ 1, got {record_every!r}")
-    t = time_grid(start_s, stop_s, step_s)
-    steps = len(t)
+    # t_k = t0 + k·h is computed where needed (the same doubles as time_grid's): neither the
+    # grid nor the scenario is held for every step, only the recording (memory ∝ kept rows)
+    steps = grid_size(start_s, stop_s, step_s)
     interface: PlantInterface = plant.interface
     op = operating_point or interface.operating_point
-    rail_velocity, mass = scenario.sample(t, step_s)
-    # t_k = t0 + k·h is recomputed where needed (the same doubles as time_grid's), so that
-    # the grid is not held beside the recording
-    del t
     data = np.full(((steps - 1) // record_every + 1, len(COLUMNS)), np.nan)
     time_column = data[:, _COL["time"]]
     np.multiply(step_s, np.arange(0, steps, record_every, dtype=float), out=time_column)
     time_column += start_s
-    data[:, _COL["rail_velocity"]] = rail_velocity[::record_every]
-    data[:, _COL["mass"]] = mass[::record_every]
+    sample = scenario.sampler(step_s)
+    rail_column, mass_column = data[:, _COL["rail_velocity"]], data[:, _COL["mass"]]
+
+    def chunk(k0: int) -> tuple[int, memoryview, memoryview]:
+        """The scenario on steps k0 … k1 − 1 (ZOH values), its kept rows recorded."""
+        k1 = min(k0 + CHUNK_STEPS, steps)
+        rail, mass = sample(start_s + step_s * np.arange(k0, k1, dtype=float))
+        first = -(-k0 // record_every) * record_every  # the chunk's first kept step
+        kept = slice(first // record_every, (k1 - 1) // record_every + 1)
+        rail_column[kept], mass_column[kept] = rail[first - k0::record_every], mass[
+            first - k0::record_every]
+        # the scenario as Python floats, one at a time, without a list of them all
+        return k1, memoryview(rail), memoryview(mass)
+
     n_hat = controller.n_estimates
     controller.reset()
     advance = controller.advance
@@ -103,10 +118,10 @@ def simulate(
     # controller's buffer as one slice (~0.2 µs less per ~3 µs step than indexing 2-D).
     record, width = memoryview(data.reshape(-1)), len(COLUMNS)
     x, applied = memoryview(controller.measured), memoryview(controller.applied)
-    # the scenario as Python floats, one at a time, without a list of them all
-    rail_at, mass_at = memoryview(rail_velocity), memoryview(mass)
     gap_m, current_A, voltage_V = op.gap_m, op.current_A, op.voltage_V
     last = steps - 1
+    k0 = 0
+    k1, rail_at, mass_at = chunk(k0)
 
     status, message, row = "completed", "", 0
     try:
@@ -130,8 +145,11 @@ def simulate(
                 row += 1
             if k == last:
                 break
+            if k == k1:
+                k0 = k1
+                k1, rail_at, mass_at = chunk(k0)
             gap, current, velocity = step_values(
-                start_s + step_s * k, step_s, voltage_V + u, rail_at[k], mass_at[k])
+                start_s + step_s * k, step_s, voltage_V + u, rail_at[k - k0], mass_at[k - k0])
     except SimulationError as e:
         status, message, rows = "error", str(e), row
     else:

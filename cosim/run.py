@@ -6,10 +6,17 @@ sweep can reuse one FMU instance (with `FmuPlant.reset`) across many runs.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections import OrderedDict
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from controllers import CONTROLLERS, LinearModel, design_controller, paper_model
+from controllers import (
+    CONTROLLERS,
+    DiscreteController,
+    LinearModel,
+    design_controller,
+    paper_model,
+)
 from cosim.errors import ConfigError
 from cosim.interface import OperatingPoint, PlantInterface, own_plant_interface
 from cosim.master import Trajectory, simulate
@@ -55,6 +62,23 @@ def _display_path(path: Path) -> str:
         return str(path.resolve().relative_to(Path.cwd()))
     except ValueError:
         return str(path)
+
+
+_DESIGNS: OrderedDict[tuple, DiscreteController] = OrderedDict()
+_DESIGNS_KEPT = 32
+
+
+def _design(name: str, model: LinearModel, step_s: float, **options) -> DiscreteController:
+    """design_controller, remembered for the last few designs: a sweep or a reused plant runs
+    the same design again and again, and an LQR-I design alone solves dozens of Riccati
+    equations. Each call gets a fresh controller (its own state and buffers)."""
+    key = (name, model.A.tobytes(), model.Bu.tobytes(), model.Bd.tobytes(),
+           model.C.tobytes(), step_s, tuple(sorted(options.items())))
+    if key not in _DESIGNS:
+        _DESIGNS[key] = design_controller(name, model, step_s, **options)
+        if len(_DESIGNS) > _DESIGNS_KEPT:
+            _DESIGNS.popitem(last=False)
+    return replace(_DESIGNS[key])
 
 
 def open_plant(
@@ -127,9 +151,9 @@ def run_on(
         )
     limits = table_ii_limits(params.Go, params.Io, params.Rc)
     model = model or paper_model(params)
-    ctrl = design_controller(controller, model, step_s,
-                             u_limit_V=limits["peak_u_coil_V"] if voltage_limit else None,
-                             observer_gain=observer_gain, integral_weight=integral_weight)
+    ctrl = _design(controller, model, step_s,
+                   u_limit_V=limits["peak_u_coil_V"] if voltage_limit else None,
+                   observer_gain=observer_gain, integral_weight=integral_weight)
     config = {
         "plant": _display_path(plant.path), "interface": plant.kind, "controller": controller,
         "scenario": sc.describe(), "step_s": step_s, "start_s": start_s, "stop_s": stop_s,

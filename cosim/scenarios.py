@@ -6,6 +6,7 @@ loop (zero-order hold: the value at t_k is held over [t_k, t_k + h]).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
@@ -75,10 +76,15 @@ class RandomTrack:
     speed_m_s: float = 15.0
     seed: int = 0
 
-    def rail_velocity(self, t: np.ndarray, step_s: float) -> np.ndarray:
-        variance = 2 * np.pi**2 * self.roughness_m * self.speed_m_s / step_s
+    def sampler(self, step_s: float) -> Callable[[np.ndarray], np.ndarray]:
+        """Draws for consecutive stretches of the grid: one seeded stream, so that sampling
+        in chunks gives the same numbers as sampling the whole grid at once."""
+        sigma = np.sqrt(2 * np.pi**2 * self.roughness_m * self.speed_m_s / step_s)
         rng = np.random.default_rng(self.seed)
-        return rng.normal(0.0, np.sqrt(variance), size=t.shape)
+        return lambda t: rng.normal(0.0, sigma, size=t.shape)
+
+    def rail_velocity(self, t: np.ndarray, step_s: float) -> np.ndarray:
+        return self.sampler(step_s)(t)
 
 
 @dataclass(frozen=True)
@@ -103,13 +109,23 @@ class Scenario:
 
     def sample(self, t: np.ndarray, step_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Rail velocity [m/s] and suspended mass [kg] at each time of the grid."""
-        zt = np.zeros_like(t)
-        if self.track is not None:
-            zt += self.track.rail_velocity(t)
-        if self.random is not None:
-            zt += self.random.rail_velocity(t, step_s)
-        mass = self.load.mass(t) if self.load else np.full_like(t, self.mass_kg)
-        return zt, mass
+        return self.sampler(step_s)(t)
+
+    def sampler(self, step_s: float) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+        """`sample` for consecutive stretches of one grid (the master samples in chunks, so
+        that a long run never holds the scenario for every step)."""
+        random = self.random.sampler(step_s) if self.random is not None else None
+
+        def sample(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            zt = np.zeros_like(t)
+            if self.track is not None:
+                zt += self.track.rail_velocity(t)
+            if random is not None:
+                zt += random(t)
+            mass = self.load.mass(t) if self.load else np.full_like(t, self.mass_kg)
+            return zt, mass
+
+        return sample
 
     def describe(self) -> dict:
         parts = {"name": self.name, "mass_kg": self.mass_kg}

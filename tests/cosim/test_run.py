@@ -105,3 +105,31 @@ def test_one_instance_reused_with_reset_gives_identical_runs(fmus, interface):
     assert perturbed.gains == first.gains
     assert abs(perturbed.metrics["peak_u_coil_V"] - first.metrics["peak_u_coil_V"]) > 0.1
     assert perturbed.config["plant_parameters"] == {"Rc": 12.0}
+
+
+@pytest.mark.parametrize("record_every", [1, 7])
+def test_the_scenario_sampled_in_chunks_is_the_scenario_on_the_whole_grid(fmus, record_every):
+    from cosim.master import CHUNK_STEPS, time_grid
+    from cosim.scenarios import make_scenario
+
+    stop_s = 2.5 * CHUNK_STEPS * 1e-3  # three chunks, the last one partial
+    r = run(plant=fmus.fmi2, controller="dobc", scenario="random", stop_s=stop_s,
+            record_every=record_every)
+    t = time_grid(0.0, stop_s, 1e-3)
+    rail, mass = make_scenario("random", 1000.0).sample(t, 1e-3)
+    # One seeded stream drawn in chunks gives the same numbers, bit for bit.
+    assert np.array_equal(r.trajectory["rail_velocity"], rail[::record_every])
+    assert np.array_equal(r.trajectory["time"], t[::record_every])
+    assert np.array_equal(r.trajectory["mass"], mass[::record_every])
+
+
+def test_a_remembered_design_is_a_fresh_controller_each_time():
+    from controllers import paper_model
+    from cosim.run import _design
+    from fmu.parameters import PAPER
+
+    a = _design("dobc", paper_model(PAPER), 1e-3, observer_gain=15.0)
+    a.output(np.array([0.0, 0.0, 0.001]))
+    b = _design("dobc", paper_model(PAPER), 1e-3, observer_gain=15.0)
+    assert a is not b and np.all(b.xc == 0.0) and np.any(a.xc != 0.0)  # no shared state
+    assert b.gains == a.gains
