@@ -76,19 +76,24 @@ def main() -> None:
     for _ in range(args.repeat):  # interleaved, so that other load hits both alike
         for workers in measured:
             measured[workers].append(sweep_s(fmu, todo, workers))
-    rows = {}
+    rows, best = {}, {}
     for workers, reps in measured.items():
         wall, start, inside = (statistics.median(x) for x in zip(*reps, strict=True))
         rows[workers] = (args.runs / wall, wall * workers / args.runs - inside, inside, start)
+        best[workers] = args.runs / min(r[0] for r in reps)
     print(f"{args.runs} runs of {args.stop:g} s (DOBC, track), median of {args.repeat}; "
           f"one co-simulation in this process: {one * 1e3:.1f} ms; "
           f"load average before: {load:.2f} on {os.cpu_count()} cores")
-    print("| workers | runs/s | run in worker [ms] | overhead per run [ms] | pool start-up [s] |")
-    print("|---|---|---|---|---|")
+    print("| workers | runs/s (median) | runs/s (best) | run in worker [ms] "
+          "| overhead per run [ms] | busy share of the workers | pool start-up [s] |")
+    print("|---|---|---|---|---|---|---|")
     for workers, (rate, overhead, inside, start) in rows.items():
-        print(f"| {workers} | {rate:.1f} | {inside * 1e3:.1f} | {overhead * 1e3:.2f} "
-              f"| {start:.2f} |")
-    print(f"ratio 2 workers / 1 worker: {rows[2][0] / rows[1][0]:.2f} (target ≥ 1.8)")
+        # the share of the workers' wall time spent in runs: 1 would be a perfect pool
+        busy = inside * rate / workers
+        print(f"| {workers} | {rate:.1f} | {best[workers]:.1f} | {inside * 1e3:.1f} "
+              f"| {overhead * 1e3:.2f} | {busy:.3f} | {start:.2f} |")
+    print(f"ratio 2 workers / 1 worker: medians {rows[2][0] / rows[1][0]:.2f}, best "
+          f"{best[2] / best[1]:.2f} (target ≥ 1.8)")
 
 
 if __name__ == "__main__":

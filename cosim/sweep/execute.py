@@ -21,9 +21,10 @@ import numpy as np
 
 from cosim.errors import ConfigError, CosimError
 from cosim.sweep.cases import Case
-from cosim.sweep.worker import PlantFiles, run_case, run_remote, warm_up
+from cosim.sweep.worker import PlantFiles, run_batch, run_remote, warm_up
 
 Outcome = tuple[Case, dict, "np.ndarray | None"]
+BATCH_MAX = 16  # runs per task: a finished batch is journaled at once, so Ctrl-C loses < 16
 
 
 class WorkerLost(CosimError):
@@ -64,15 +65,20 @@ class LocalPool:
             f.result()
 
     def run(self, cases: list[Case], with_series: bool = False) -> Iterator[Outcome]:
-        pending = {self.pool.submit(run_case, self.fmu, c.spec, self.plant_map, with_series): c
-                   for c in cases}
+        # A run takes milliseconds, about what a round trip through the pool costs: so send
+        # runs in batches (about 16 per worker over the sweep, at most BATCH_MAX runs), and
+        # keep the workers busy while the parent journals.
+        size = max(1, min(BATCH_MAX, -(-len(cases) // (16 * self.workers))))
+        batches = [cases[i:i + size] for i in range(0, len(cases), size)]
+        pending = {self.pool.submit(run_batch, self.fmu, [c.spec for c in b], self.plant_map,
+                                    with_series): b for b in batches}
         try:
             while pending:
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for future in done:
-                    case = pending.pop(future)
-                    row, series = future.result()
-                    yield case, row, series
+                    batch = pending.pop(future)
+                    for case, (row, series) in zip(batch, future.result(), strict=True):
+                        yield case, row, series
         except BrokenProcessPool as e:
             raise WorkerLost(
                 f"a sweep worker process died ({e}); every finished run is kept: "

@@ -1,17 +1,21 @@
 """The sweep journal: finished rows appended one JSON line at a time, as they arrive.
 
-Each row is one `write` of one line, flushed and fsynced, so an interrupted sweep (Ctrl-C, a
-killed worker, a power cut) keeps every row that finished; a line cut short by the
-interruption is ignored when the journal is read back.
+Each row is one `write` of one line, flushed at once, so an interrupted sweep (Ctrl-C, a
+killed worker or master) keeps every row that finished; the file is fsynced at most once per
+FSYNC_EVERY_S and on close (a power cut may lose the last second of rows; an fsync per row
+cost ~2 % of a sweep's wall time on two cores). A line cut short by the interruption is
+ignored when the journal is read back.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import time
 from pathlib import Path
 
 JOURNAL = "journal.jsonl"
+FSYNC_EVERY_S = 1.0
 
 
 class Journal:
@@ -20,6 +24,7 @@ class Journal:
     def __init__(self, out_dir: Path) -> None:
         self.path = out_dir / JOURNAL
         self._file = None
+        self._synced_at = 0.0
 
     def read(self) -> dict[str, dict]:
         """Every complete row on disk, the last one for each run_id."""
@@ -46,7 +51,10 @@ class Journal:
             self._file = self.path.open("ab")
         self._file.write((json.dumps(row) + "\n").encode())
         self._file.flush()
-        os.fsync(self._file.fileno())
+        now = time.monotonic()
+        if now - self._synced_at >= FSYNC_EVERY_S:
+            os.fsync(self._file.fileno())
+            self._synced_at = now
 
     def _drop_partial_line(self) -> None:
         """Cut a line left unfinished by an interruption, so the next row starts a line."""
@@ -59,6 +67,7 @@ class Journal:
 
     def close(self) -> None:
         if self._file is not None:
+            os.fsync(self._file.fileno())
             self._file.close()
             self._file = None
 

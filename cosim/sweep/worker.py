@@ -140,6 +140,12 @@ def run_case(fmu: Path, spec: dict, plant_map: Path | None = None,
     return row, series
 
 
+def run_batch(fmu: Path, specs: list[dict], plant_map: Path | None = None,
+              with_series: bool = False) -> list[tuple[dict, np.ndarray | None]]:
+    """`run_case` for several runs in one task (local pools send runs in batches)."""
+    return [run_case(fmu, spec, plant_map, with_series) for spec in specs]
+
+
 def run_remote(files: PlantFiles, spec: dict,
                with_series: bool = False) -> tuple[dict, np.ndarray | None]:
     """`run_case` on a Dask worker: the FMU arrives as bytes and is written there once."""
