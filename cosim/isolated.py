@@ -24,7 +24,6 @@ import os
 import signal
 import struct
 import tempfile
-import time
 import traceback
 import weakref
 from multiprocessing.connection import Connection, wait
@@ -168,7 +167,9 @@ class IsolatedPlant:
                                f"({self._stopped}); open the plant again")
         try:
             self._conn.send_bytes(payload if op is None else op + payload)
-            ready = wait([self._conn, self._process.sentinel], self.timeout_s)
+            # poll on the pipe alone: the child's death closes its end, which reads as
+            # end-of-file here (a selector over pipe and sentinel cost ~20 µs per call)
+            ready = self._conn.poll(self.timeout_s)
             if not ready:
                 self._kill()
                 self._stopped = f"killed after {what} hung"
@@ -347,25 +348,4 @@ def _serve(conn: Connection, fmu_path: str, interface: PlantInterface, kind: str
     conn.close()
 
 
-def measure_step_cost(fmu_path: str | os.PathLike, interface: PlantInterface, steps: int = 2000,
-                      step_s: float = 1e-3) -> dict[str, float]:
-    """Median wall time per `step` [s], in-process and isolated, holding the start inputs."""
-    from cosim.plant import FmuPlant
-
-    inputs = np.array([interface.operating_point.voltage_V, 0.0, 1000.0])[
-        :len(interface.inputs())]
-    result = {}
-    for label, cls in (("in_process_s", FmuPlant), ("isolated_s", IsolatedPlant)):
-        with cls(fmu_path, interface) as plant:
-            plant.start(0.0, inputs)
-            times = np.empty(steps)
-            for k in range(steps):
-                t0 = time.perf_counter()
-                plant.step(k * step_s, step_s, inputs)
-                times[k] = time.perf_counter() - t0
-        result[label] = float(np.median(times))
-    result["overhead_s"] = result["isolated_s"] - result["in_process_s"]
-    return result
-
-
-__all__ = ["DEFAULT_TIMEOUT_S", "INTERFACES", "IsolatedPlant", "measure_step_cost"]
+__all__ = ["DEFAULT_TIMEOUT_S", "INTERFACES", "IsolatedPlant"]

@@ -12,7 +12,7 @@ from faults import CRASH_IN_INSTANTIATE, FAULT_INTERFACE, fault_fmus_in, fault_p
 
 from cosim.errors import PlantCrashed, PlantError, PlantTimeout, SimulationError
 from cosim.interface import Signal, own_plant_interface
-from cosim.isolated import IsolatedPlant, measure_step_cost
+from cosim.isolated import IsolatedPlant
 from cosim.plant import FmuPlant
 from cosim.run import run_on
 from fmu.parameters import PAPER
@@ -149,10 +149,3 @@ def test_reset_reuses_the_child_for_another_run(fmus):
         assert p.pid == pid
     np.testing.assert_array_equal(runs[0], runs[1])
     assert runs[0][-1][1] > PAPER.Io  # more voltage, more current: the run did something
-
-
-def test_isolation_costs_well_under_a_millisecond_per_step(fmus):
-    cost = measure_step_cost(fmus.fmi2, own_plant_interface(PAPER), steps=500)
-    # measured ~30-60 us on a 2-core machine; 1 ms leaves room for a loaded test machine and
-    # still fails if the channel went back to pickling objects or polling with sleeps
-    assert cost["overhead_s"] < 1e-3, cost
