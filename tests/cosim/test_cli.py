@@ -52,7 +52,7 @@ def test_corrupt_plant_fmu_is_named(tmp_path):
     bad.write_bytes(b"this is not a zip archive")
     p = cli("run", "--plant", str(bad), "--out", str(tmp_path / "o"))
     assert p.returncode == 2
-    assert "cannot read broken.fmu as an FMU" in p.stderr and "Traceback" not in p.stderr
+    assert "broken.fmu is not a readable FMU" in p.stderr and "Traceback" not in p.stderr
 
 
 def test_run_prints_the_table_ii_verdict(fmus, tmp_path):
