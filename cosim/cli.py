@@ -35,6 +35,16 @@ def positive_float(text: str) -> float:
     return value
 
 
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
+    return value
+
+
 def _add_scenario_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mass-kg", dest="sc_mass_kg", type=float, metavar="X",
                         help="constant suspended mass, or where the load ramp starts "
@@ -84,6 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, help="output folder "
                      "(default results/run-<scenario>-<controller>/)")
     run.add_argument("--no-plot", action="store_true", help="skip the PNG figures")
+    run.add_argument("--record-every", type=positive_int, default=1, metavar="N",
+                     help="record every N-th communication point (default 1: all)")
     run.add_argument("--isolate", action="store_true", default=None,
                      help="run the FMU in a child process: a crash or hang stops the run, "
                      "not maglev-cosim")
@@ -122,7 +134,7 @@ def _run(args: argparse.Namespace) -> int:
                  rtol=args.rtol, voltage_limit=args.voltage_limit,
                  observer_gain=args.observer_gain, integral_weight=args.integral_weight,
                  scenario_options=_scenario_options(args), out_dir=out, plot=not args.no_plot,
-                 isolate=args.isolate, timeout_s=args.timeout)
+                 isolate=args.isolate, timeout_s=args.timeout, record_every=args.record_every)
     m = result.metrics
     checks = "; ".join(f"{k} {'pass' if c['pass'] else 'FAIL'}" for k, c in result.table_ii.items())
     print(f"{result.status}: peak gap deviation {m['peak_gap_dev_m'] * 1e3:.3f} mm, "

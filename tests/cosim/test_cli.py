@@ -21,6 +21,7 @@ def cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
         (["run", "--step", "fast"], "is not a number"),
         (["run", "--stop", "1", "--start", "2"], "must be after --start"),
         (["run", "--interface", "se"], "invalid choice: 'se'"),
+        (["run", "--record-every", "0"], "must be at least 1"),
         (["frobnicate"], "invalid choice: 'frobnicate'"),
     ],
 )
