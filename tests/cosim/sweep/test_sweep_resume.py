@@ -40,3 +40,62 @@ def test_interrupted_sweep_resumes_with_only_the_missing_runs(small_config, tmp_
     assert resumed.table.select(results).equals(fresh.table.select(results))
     again = run_sweep(small_config, out_dir=out, resume=True, plot=False, progress=None)
     assert again.ran == 0  # nothing missing: no run, no worker started
+
+
+KILLABLE = """
+[run]
+stop_s = 20.0
+
+[scenario]
+name = "track"
+
+[factors]
+"scenario.mass_kg" = [1000.0, 1010.0, 1020.0, 1030.0, 1040.0, 1050.0, 1060.0, 1070.0,
+                      1080.0, 1090.0, 1100.0, 1110.0, 1120.0, 1130.0, 1140.0, 1150.0]
+"""
+
+
+def _children(pid: int) -> list[int]:
+    from pathlib import Path
+
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:  # field 4 of /proc/PID/stat is the parent's pid
+            found.append(int(stat.parent.name))
+    return found
+
+
+def test_a_killed_worker_keeps_the_finished_rows_and_resume_completes(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    config, out = tmp_path / "sweep.toml", tmp_path / "out"
+    config.write_text(KILLABLE)
+    command = [sys.executable, "-m", "cosim", "sweep", str(config), "--out", str(out),
+               "--workers", "2", "--no-plot"]
+    sweep = subprocess.Popen(command, stderr=subprocess.PIPE, stdout=subprocess.PIPE,
+                             text=True)
+    journal = Journal(out)
+    deadline = time.monotonic() + 120
+    while len(journal.read()) < 2 and time.monotonic() < deadline and sweep.poll() is None:
+        time.sleep(0.05)
+    workers = [p for p in _children(sweep.pid)
+               if "spawn_main" in open(f"/proc/{p}/cmdline").read()]
+    assert workers, "no worker process found to kill"
+    os.kill(workers[0], signal.SIGKILL)
+    _, stderr = sweep.communicate(timeout=120)
+    kept = journal.read()
+    assert sweep.returncode == 2 and "Traceback" not in stderr
+    assert "worker process died" in stderr and "--resume" in stderr
+    assert 2 <= len(kept) < 16  # the rows finished before the kill, and not the lost ones
+    resumed = subprocess.run(command + ["--resume"], capture_output=True, text=True,
+                             timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert len(journal.read()) == 16 and set(kept) <= set(journal.read())
