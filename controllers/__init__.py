@@ -29,7 +29,8 @@ def design_controller(name: str, model: LinearModel, step_s: float,
     if name == "lqr":
         return design_lqr(model, step_s, u_limit_V=u_limit_V)
     if name == "lqri":
-        return design_lqri(model, step_s, integral_weight=integral_weight, u_limit_V=u_limit_V)
+        return design_lqri(model, step_s, integral_weight=integral_weight, u_limit_V=u_limit_V,
+                           observer_gain=observer_gain)
     raise ValueError(f"unknown controller {name!r}: choose one of {', '.join(CONTROLLERS)}")
 
 

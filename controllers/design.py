@@ -117,15 +117,17 @@ def matched_integral_weight(model: LinearModel, observer_gain: float = 15.0) -> 
 
 def design_lqri(
     model: LinearModel, step_s: float, integral_weight: float | None = None,
-    u_limit_V: float | None = None,
+    u_limit_V: float | None = None, observer_gain: float = 15.0,
 ) -> DiscreteController:
-    """LQR with integral action on the gap: u = Kx·x + Ki·ξ, ξ⁺ = ξ + h·y (exact for held y).
+    """LQR with integral action on the gap: u = Kx·x + Ki·ξ, ξ⁺ = ξ + h·y.
 
-    Without an integral_weight, the one that matches the DOBC loop's slowest pole.
+    The integral is forward Euler over the communication step (y is sampled, not held).
+    Without an integral_weight, the one that matches the slowest pole of the DOBC loop with
+    this observer gain.
     """
     n = model.A.shape[0]
     if integral_weight is None:
-        integral_weight = matched_integral_weight(model)
+        integral_weight = matched_integral_weight(model, observer_gain)
     Kx, Ki = lqri_gains(model, integral_weight)
     return DiscreteController(
         name="lqri", step_s=step_s,

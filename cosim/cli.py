@@ -145,6 +145,10 @@ def _run(args: argparse.Namespace) -> int:
     if result.trajectory.limited_steps:
         print(f"voltage limit active in {result.trajectory.limited_steps} steps")
     print(f"wrote {out}/")
+    if result.status == "interrupted":
+        print(f"maglev-cosim run: {result.message}; the rows reached are in {out}/",
+              file=sys.stderr)
+        return 130
     if not result.ok:
         print(f"error: {result.message}", file=sys.stderr)
         return 1

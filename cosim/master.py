@@ -32,7 +32,7 @@ class Trajectory:
     """What the loop produced: one row per communication point reached, and why it stopped."""
 
     data: np.ndarray  # shape (rows, len(COLUMNS)), SI units
-    status: str  # "completed" or "error"
+    status: str  # "completed", "error" or "interrupted"
     message: str = ""
     limited_steps: int = 0
     columns: tuple[str, ...] = field(default=COLUMNS)
@@ -152,6 +152,11 @@ def simulate(
                 start_s + step_s * k, step_s, voltage_V + u, rail_at[k - k0], mass_at[k - k0])
     except SimulationError as e:
         status, message, rows = "error", str(e), row
+    except KeyboardInterrupt:
+        # the user stopped it: keep what was reached, so the files say so and lose nothing
+        last_kept_s = start_s + step_s * record_every * max(row - 1, 0)
+        status, message, rows = "interrupted", (
+            f"interrupted by the user after t = {last_kept_s:.6g} s"), row
     else:
         rows = len(data)
     # columns that follow from recorded ones, computed once (the same doubles as per step)

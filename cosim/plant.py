@@ -333,7 +333,12 @@ class FmuPlant:
                 f"the ODE solver failed at t = {t_s:.6g} s on {self.path.name}: {e}", t_s
             ) from e
         self.fmu.setTime(t_next)
-        self.fmu.completedIntegratorStep()
+        enter_event_mode, terminate = self.fmu.completedIntegratorStep()
+        if terminate or enter_event_mode:  # no events were declared (plant_check refuses them)
+            raise SimulationError(
+                f"{self.path.name} asked to {'terminate' if terminate else 'enter event mode'} "
+                f"at t = {t_next:.6g} s; the master's Model Exchange integration handles no "
+                "events: run it with --interface cs" + self._log_tail(), t_next)
 
     # -- errors -----------------------------------------------------------------------------
 

@@ -157,15 +157,21 @@ def run_on(
     config = {
         "plant": _display_path(plant.path), "interface": plant.kind, "controller": controller,
         "scenario": sc.describe(), "step_s": step_s, "start_s": start_s, "stop_s": stop_s,
-        "rtol": plant.rtol, "voltage_limit_V": ctrl.u_limit_V, "linear_model": model.source,
+        # the master's rtol drives CVode (ME); a CS FMU integrates with its own tolerances
+        "rtol": plant.rtol if plant.kind == "me" else None,
+        "voltage_limit_V": ctrl.u_limit_V, "linear_model": model.source,
         "design_parameters": params.as_dict(), "plant_parameters": plant_parameters or {},
     }
     traj = simulate(plant, ctrl, sc, start_s, stop_s, step_s, plant_parameters,
                     record_every=record_every, operating_point=operating_point)
     metrics = compute_metrics(traj["time"], traj["gap_dev"], traj["u_coil"], traj["velocity"],
                               sc.start_s)
+    checks = table_ii_checks(metrics, limits)
+    if traj.status != "completed":
+        for check in checks.values():  # a run that stopped early has not shown it meets one
+            check["pass"] = False
     return RunResult(
-        trajectory=traj, metrics=metrics, table_ii=table_ii_checks(metrics, limits),
+        trajectory=traj, metrics=metrics, table_ii=checks,
         gains=ctrl.gains, config=config, status=traj.status, message=traj.message,
     )
 

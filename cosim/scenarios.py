@@ -26,6 +26,8 @@ class Track:
 
     def rail_velocity(self, t: np.ndarray) -> np.ndarray:
         v_end = self.speed_m_s * self.gradient
+        if v_end == 0.0:  # standing still or level track: no gradient entry at all
+            return np.zeros_like(t)
         j = self.jerk_m_s3
         # Peak acceleration: the limit, unless v_end is reached before it (triangular profile).
         a = min(self.accel_m_s2, np.sqrt(abs(v_end) * j))
@@ -45,6 +47,8 @@ class Track:
 
     @property
     def duration_s(self) -> float:
+        if self.speed_m_s * self.gradient == 0.0:
+            return 0.0
         a = min(self.accel_m_s2, np.sqrt(abs(self.speed_m_s * self.gradient) * self.jerk_m_s3))
         return abs(self.speed_m_s * self.gradient) / a + a / self.jerk_m_s3
 

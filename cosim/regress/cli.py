@@ -34,8 +34,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 def command(args: argparse.Namespace) -> int:
     """Run the command: 0 when every case passes (or was updated), 1 when one fails."""
+    from cosim.output import prepare_dir
+
     cases = select_cases(args.case)
+    # an unwritable target is said before any case runs, not as a traceback after them all
+    if args.report is not None:
+        prepare_dir(args.report.parent if str(args.report.parent) else Path("."))
     if args.update:
+        prepare_dir(args.reference)
         if args.report is not None or args.loose:
             raise ConfigError("--update rewrites the references: it takes no --report or "
                               "--loose")

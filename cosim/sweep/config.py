@@ -334,31 +334,37 @@ class _Parser:
 
     def check_values(self, config: SweepConfig) -> None:
         """Dry-check what every run will need, so that a typo fails now, not in each row."""
-        from cosim.master import time_grid
+        from cosim.master import grid_size
 
         by_address = {f.address: f for f in config.factors}
         names = by_address.get("scenario.name")
-        options = {k: v for k, v in config.scenario.items() if k != "name"}
-        options |= {f.address.split(".", 1)[1]: (f.values[0] if f.values else 1.0)
-                    for f in config.factors
-                    if f.address.startswith("scenario.") and f.address != "scenario.name"}
+        base = {k: v for k, v in config.scenario.items() if k != "name"}
+        listed = [f for f in config.factors
+                  if f.address.startswith("scenario.") and f.address != "scenario.name"]
+        # each listed value of each scenario factor once (with the others at their first)
+        trials = [base | {f.address.split(".", 1)[1]: (f.values[0] if f.values else 1.0)
+                          for f in listed}]
+        for f in listed:
+            trials += [trials[0] | {f.address.split(".", 1)[1]: v} for v in f.values[1:]]
         for name in names.values if names else (config.scenario["name"],):
             if name not in SCENARIOS:
                 raise self.fail("scenario.name", f"unknown scenario {name!r}: choose one of "
                                 f"{', '.join(SCENARIOS)}")
-            try:
-                make_scenario(name, nominal_mass_kg=PAPER.Ms, **options)
-            except (ConfigError, TypeError) as e:
-                raise self.fail("scenario", str(e)) from e
+            for options in trials:
+                try:
+                    make_scenario(name, nominal_mass_kg=PAPER.Ms, **options)
+                except (ConfigError, TypeError) as e:
+                    raise self.fail("scenario", str(e)) from e
         for key in ("start_s", "stop_s", "step_s"):
             for value in by_address[f"run.{key}"].values if f"run.{key}" in by_address else ():
                 run = config.run | {key: value}
-                self.grid_ok(time_grid, run, f"factors.run.{key}")
-        self.grid_ok(time_grid, config.run, "run.stop_s")
+                self.grid_ok(grid_size, run, f"factors.run.{key}")
+        self.grid_ok(grid_size, config.run, "run.stop_s")
 
-    def grid_ok(self, time_grid, run: dict, key: str) -> None:
+    def grid_ok(self, grid_size, run: dict, key: str) -> None:
         try:
-            time_grid(run["start_s"], run["stop_s"], run["step_s"])
+            grid_size(run["start_s"], run["stop_s"], run["step_s"])
         except ConfigError as e:
-            raise self.fail(key, str(e)) from e
+            # the master speaks of CLI options; a sweep config has keys
+            raise self.fail(key, str(e).replace("use --stop", "use run.stop_s =")) from e
 

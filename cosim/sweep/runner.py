@@ -123,11 +123,26 @@ def _renumber(rows: list[dict], cases: list[Case]) -> list[dict]:
     return [row | {"case": index[row["run_id"]]} for row in rows if row["run_id"] in index]
 
 
+def _refuse_redesign_of_unmodelled(plant_map: Path, fmu: Path, interface: str) -> None:
+    """Redesign means the paper's model at the perturbed parameters: wrong for a plant whose
+    gains come from its own matrices or linearisation."""
+    from cosim.run import mapped_plant
+
+    source = mapped_plant(plant_map, fmu, interface)[2].source
+    if not source.startswith("analytic"):
+        raise ConfigError(
+            f"controller.redesign = true designs from the paper's analytic model, but "
+            f"{plant_map.name} gives its own ({source.split(' ')[0]}) model: set linear_model = "
+            "\"analytic\" in the map, or sweep without redesign")
+
+
 def _execute(cfg: SweepConfig, todo: list[Case], journal: Journal, scheduler: str | None,
              workers: int | None, save_series: bool, out: Path,
              bar: Progress | None) -> list[dict]:
     fmu = _plant_path(cfg)
     plant_map = Path(cfg.run["plant_map"]) if cfg.run["plant_map"] else None
+    if plant_map is not None and cfg.controller["redesign"]:
+        _refuse_redesign_of_unmodelled(plant_map, fmu, cfg.run["interface"])
     pool = DaskPool(scheduler, fmu, plant_map) if scheduler else LocalPool(fmu, workers,
                                                                               plant_map)
     rows = []

@@ -20,6 +20,9 @@ Status calculateValues(ModelInstance *instance) {
     if (instance->state & (Instantiated | InitializationMode)) {
         m->I = m->Io; m->Z_dot = 0; m->G = m->Go; /* start at the equilibrium */
     }
+    if (!isfinite(m->G)) {
+        return setProblem(instance, "air gap G = %g is not finite", m->G);
+    }
     if (!(m->G > 0)) {
         return setProblem(instance, "air gap G = %g m <= 0: the magnet touches the rail", m->G);
     }

@@ -136,3 +136,11 @@ def test_voltage_limit_clips_and_counts_and_feeds_the_observer_the_applied_input
     assert ctrl.limited_steps == 1
     Phi, Gx, Gu = observer_zoh(MODEL, 15 * np.eye(3), np.eye(3), 1e-3)
     np.testing.assert_allclose(ctrl.xc, Gx @ x + Gu.ravel() * 300.0, rtol=1e-12)
+
+
+def test_lqri_weight_follows_the_observer_gain_of_the_dobc_it_is_compared_with():
+    # With L = 5·I the DOBC loop's slowest pole is the observer's (−5 s⁻¹), not −7.15 s⁻¹.
+    ctrl = design_lqri(MODEL, 1e-3, observer_gain=5.0)
+    Kx, Ki = np.array([ctrl.gains["Kx"]]), ctrl.gains["Ki"][0]
+    A_cl = np.block([[MODEL.A + MODEL.Bu @ Kx, MODEL.Bu * Ki], [MODEL.C, np.zeros((1, 1))]])
+    assert slowest_pole(A_cl) == pytest.approx(-5.0, abs=1e-4)

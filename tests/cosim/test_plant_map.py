@@ -240,3 +240,22 @@ def test_third_party_plant_stays_on_its_committed_reference(third_party_map):
 
     check = check_case(third_party_case(third_party_map), DEFAULT_REFERENCE_DIR)
     assert check.passed, check.summary()
+
+
+def test_model_exchange_with_event_indicators_is_refused(fmus, tmp_path):
+    import zipfile
+
+    from cosim.plant_check import inspect_plant
+
+    evented = tmp_path / "Evented.fmu"
+    with zipfile.ZipFile(fmus.fmi2) as src, zipfile.ZipFile(evented, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(b'numberOfEventIndicators="0"',
+                                    b'numberOfEventIndicators="1"')
+                assert b'numberOfEventIndicators="1"' in data
+            dst.writestr(item, data)
+    report = inspect_plant(evented, own_plant_interface(PAPER), "me")
+    assert any("1 event indicator(s)" in p and "--interface cs" in p for p in report.problems)
+    assert not inspect_plant(evented, own_plant_interface(PAPER), "cs").problems

@@ -133,3 +133,51 @@ def test_a_remembered_design_is_a_fresh_controller_each_time():
     b = _design("dobc", paper_model(PAPER), 1e-3, observer_gain=15.0)
     assert a is not b and np.all(b.xc == 0.0) and np.any(a.xc != 0.0)  # no shared state
     assert b.gains == a.gains
+
+
+def test_ctrl_c_keeps_the_rows_reached_and_says_so(fmus, tmp_path):
+    from cosim.run import open_plant, run_on
+
+    with open_plant(fmus.fmi2) as plant:
+        step, calls = plant.step_values, []
+
+        def interrupted_at_the_300th_step(*args):
+            calls.append(1)
+            if len(calls) == 300:
+                raise KeyboardInterrupt
+            return step(*args)
+
+        plant.step_values = interrupted_at_the_300th_step
+        r = run_on(plant, scenario="track", stop_s=1.0)
+    assert r.status == "interrupted" and "after t = 0.299 s" in r.message
+    assert len(r.trajectory.data) == 300  # t = 0 … 0.299 s: every row reached
+    assert not any(check["pass"] for check in r.table_ii.values())  # it showed nothing
+
+
+def test_a_run_that_stops_early_passes_no_table_ii_limit(fmus):
+    # LQR on a steep downhill gradient pulls the magnet onto the rail within a second.
+    r = run(plant=fmus.fmi2, controller="lqr", scenario="track", stop_s=2.0,
+            scenario_options={"gradient": -0.2})
+    assert r.status == "error" and "touches the rail" in r.message
+    assert not any(check["pass"] for check in r.table_ii.values())
+
+
+def test_cli_ctrl_c_exits_130_with_a_valid_truncated_result(fmus, tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "long"
+    p = subprocess.Popen([sys.executable, "-m", "cosim", "run", "--plant", str(fmus.fmi2),
+                          "--stop", "3000", "--record-every", "100", "--no-plot", "--out",
+                          str(out)], stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)  # imports (~1 s) and well into the 3e6-step loop (~10 s)
+    p.send_signal(signal.SIGINT)
+    _, stderr = p.communicate(timeout=60)
+    assert p.returncode == 130 and "Traceback" not in stderr
+    assert "interrupted by the user" in stderr
+    rows = np.loadtxt(out / "result.csv", delimiter=",", skiprows=1)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and 10 < len(rows) < 30001
+    assert np.all(np.isfinite(rows))  # only rows actually reached, nothing half-written

@@ -86,3 +86,14 @@ def test_unknown_scenario_or_option_is_a_clear_error():
 def test_values_that_would_make_garbage_are_refused(name, options, message):
     with pytest.raises(ConfigError, match=message):
         make_scenario(name, 1000.0, **options)
+
+
+@pytest.mark.parametrize("options", [{"gradient": 0.0}, {"speed_m_s": 0.0}])
+def test_a_level_track_or_standing_vehicle_is_no_disturbance_without_warnings(options):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # 0/0 in the profile would warn
+        sc = make_scenario("track", 1000.0, **options)
+        v, _ = sc.sample(np.arange(0, 3, 1e-3), 1e-3)
+    assert np.all(v == 0.0) and sc.track.duration_s == 0.0

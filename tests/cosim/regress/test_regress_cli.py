@@ -66,3 +66,16 @@ def test_unknown_case_and_missing_folder_are_config_errors(tmp_path):
         regress("--reference", str(tmp_path / "nowhere"), "--case", CASE)
     with pytest.raises(ConfigError, match="takes no --report"):
         regress("--update", "--report", str(tmp_path / "r.md"), "--case", CASE)
+
+
+def test_an_unwritable_report_is_one_line_before_any_case_runs(tmp_path):
+    import subprocess
+    import sys
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    p = subprocess.run([sys.executable, "-m", "cosim", "regress", "--report",
+                        str(blocker / "r.md")], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and "cannot write" in p.stderr
+    assert p.stdout == ""  # refused up front: no case ran, no table was printed

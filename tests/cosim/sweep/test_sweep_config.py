@@ -85,3 +85,14 @@ def test_bad_config_is_one_config_error_naming_the_key(text, expected):
         parse_config(text, source="s.toml")
     assert expected in str(e.value)
     assert len(str(e.value).splitlines()) == 1
+
+
+def test_every_listed_scenario_value_is_checked_up_front():
+    text = '[factors]\n"scenario.mass_kg" = [1000.0, -5.0]\n'
+    with pytest.raises(ConfigError, match="mass must be positive"):
+        parse_config(text, source="s.toml")
+
+
+def test_a_bad_stop_time_is_told_in_the_configs_own_words():
+    with pytest.raises(ConfigError, match=r"use run.stop_s = 1"):
+        parse_config("[run]\nstop_s = 1.0005", source="s.toml")

@@ -45,3 +45,15 @@ def test_sweep_runs_the_mapped_plant_with_the_maps_design(tmp_path, fmus):
     assert direct.config["design_parameters"]["Rc"] == 11.0
     for key, value in direct.metrics.items():
         assert rows[1][key] == pytest.approx(value, rel=0, abs=0), key
+
+
+def test_redesign_of_a_plant_with_its_own_matrices_is_refused(tmp_path, fmus):
+    from cosim.errors import ConfigError
+
+    map_text = MAP.format(fmu=fmus.fmi2).replace('linear_model = "analytic"',
+                                                 'linear_model = "fmu"')
+    (tmp_path / "map.toml").write_text(map_text)
+    (tmp_path / "sweep.toml").write_text(SWEEP + "[controller]\nredesign = true\n")
+    with pytest.raises(ConfigError, match="redesign = true designs from the paper's analytic"):
+        run_sweep(tmp_path / "sweep.toml", out_dir=tmp_path / "out", workers=1,
+                  progress=None, plot=False)
