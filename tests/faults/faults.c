@@ -172,7 +172,14 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
     Instance *m = (Instance *)c;
     fmi2Status status;
     (void)noSetPrior;
-    m->time = t;
+    /* FMI: a step starts where the last one ended. Checking it makes the FMU notice a master
+     * that redoes a discarded step from the wrong state, or skips part of it. */
+    if (fabs(t - m->time) > 1e-12 * (1 + fabs(t))) {
+        if (m->cb.logger)
+            m->cb.logger(m->cb.componentEnvironment, m->name, fmi2Error, "logStatusError",
+                         "doStep from t = %.17g s, but the FMU is at t = %.17g s", t, m->time);
+        return fmi2Error;
+    }
     status = misbehave(m, IN_DO_STEP, h);
     if (status == fmi2OK || status == fmi2Warning) m->time = t + h;
     return status;
@@ -180,7 +187,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
 
 /* FMU state: a copy of the instance, so that a master can redo a discarded step */
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    Instance *copy = malloc(sizeof(Instance));
+    /* FMI: a non-NULL *state is a state this FMU made before: overwrite it, no new copy */
+    Instance *copy = *state ? (Instance *)*state : malloc(sizeof(Instance));
     if (!copy) return fmi2Error;
     memcpy(copy, c, sizeof(Instance));
     *state = copy;
