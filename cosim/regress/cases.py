@@ -37,6 +37,18 @@ def own_map() -> PlantInterface:
     return own_plant_interface(PAPER)
 
 
+class _FmuCase:
+    """What every case derives the same way from its fields (plant, fmi_version, step_s, …)."""
+
+    def fmu_path(self) -> Path:
+        return (self.plant or own_fmu(self.fmi_version))()
+
+    @property
+    def options(self) -> dict[str, float]:
+        return {"StartTime": 0.0, "StopTime": self.stop_s, "StepSize": self.step_s,
+                "RelTol": self.rtol}
+
+
 @dataclass
 class Outcome:
     """A case's simulated series at every communication point, and why it stopped early."""
@@ -46,7 +58,7 @@ class Outcome:
 
 
 @dataclass(frozen=True)
-class ClosedLoopCase:
+class ClosedLoopCase(_FmuCase):
     """A controller on a scenario, run by the project's master (`cosim.run.run_on`)."""
 
     name: str
@@ -62,14 +74,6 @@ class ClosedLoopCase:
     keep_every: int = 20  # store every 20th communication point (20 ms): ~70 kB per case
     run_options: Mapping = field(default_factory=dict)  # more keyword arguments of run_on
     tolerances: Mapping[str, Tolerance] = field(default_factory=lambda: CLOSED_LOOP)
-
-    def fmu_path(self) -> Path:
-        return (self.plant or own_fmu(self.fmi_version))()
-
-    @property
-    def options(self) -> dict[str, float]:
-        return {"StartTime": 0.0, "StopTime": self.stop_s, "StepSize": self.step_s,
-                "RelTol": self.rtol}
 
     def describe(self) -> str:
         return (f"controller `{self.controller}` on scenario `{self.scenario}` (default "
@@ -101,7 +105,7 @@ def open_loop_inputs(t: np.ndarray) -> dict[str, np.ndarray]:
 
 
 @dataclass(frozen=True)
-class OpenLoopCase:
+class OpenLoopCase(_FmuCase):
     """The plant alone, driven from the case's `_in.csv` (no controller): `replay`."""
 
     name: str
@@ -115,14 +119,6 @@ class OpenLoopCase:
     rtol: float = 1e-10
     keep_every: int = 1  # 401 rows: the unstable plant diverges fast, keep every point
     tolerances: Mapping[str, Tolerance] = field(default_factory=lambda: OPEN_LOOP)
-
-    def fmu_path(self) -> Path:
-        return (self.plant or own_fmu(self.fmi_version))()
-
-    @property
-    def options(self) -> dict[str, float]:
-        return {"StartTime": 0.0, "StopTime": self.stop_s, "StepSize": self.step_s,
-                "RelTol": self.rtol}
 
     def describe(self) -> str:
         return (f"the plant alone, {self.interface.upper()}, driven from `{self.name}_in.csv` "

@@ -9,15 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
-
-def _workers(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
-    return value
+from cosim.arguments import positive_int
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -30,7 +22,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="output folder (default results/sweep-<config name>/)")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=_workers, metavar="N",
+    where.add_argument("--workers", type=positive_int, metavar="N",
                        help="local worker processes (default: all cores)")
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="run on an existing Dask cluster, e.g. tcp://host:8786")
