@@ -1,5 +1,5 @@
 /* MaglevSuspension: the variables of the EMS maglev plant (docs: shared/reference/MODEL.md).
- * The value references here are read by fmu/builder.py, which writes the model descriptions;
+ * The value references here are read by fmu/source_fmu.py, which writes the model descriptions;
  * start values come from the generated start_values.h (fmu.parameters.PAPER). */
 #ifndef CONFIG_H
 #define CONFIG_H

@@ -15,7 +15,7 @@ from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
 import fmu.builder as builder
-from fmu import FmuPaths, build_fmus, ensure_fmus
+from fmu import FmuPaths, build_fmus, ensure_fmus, source_fmu
 from fmu.builder import FmuBuildError
 from fmu.parameters import PAPER
 
@@ -93,7 +93,7 @@ def test_compile_failure_is_a_build_error(monkeypatch: pytest.MonkeyPatch, tmp_p
     model = tmp_path / "model"
     shutil.copytree(builder.MODEL_DIR, model)
     (model / "model.c").write_text((model / "model.c").read_text() + "\nthis is not C;\n")
-    monkeypatch.setattr(builder, "MODEL_DIR", model)
+    monkeypatch.setattr(source_fmu, "MODEL_DIR", model)  # where the layout takes its C from
     with pytest.raises(FmuBuildError, match="failed") as error:
         build_fmus(tmp_path / "out")
     assert "model.c" in str(error.value)  # the compiler's complaint is in the message

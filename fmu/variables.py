@@ -1,0 +1,147 @@
+"""The FMU's interface: one table of variables for both FMI versions, with units and the
+operands of each equation (from which the model structure's dependencies are derived).
+
+Start values of parameters come from `fmu.parameters.PAPER`, so Table I lives in one place.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from fmu.parameters import PAPER
+
+# SI base-unit exponents of every unit used, and display units as (name, factor).
+UNITS: dict[str, dict[str, int]] = {
+    "s": {"s": 1},
+    "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "kg": {"kg": 1},
+    "m": {"m": 1},
+    "m2": {"m": 2},
+    "A": {"A": 1},
+    "A/s": {"A": 1, "s": -1},
+    "T": {"kg": 1, "s": -2, "A": -1},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "Ohm": {"kg": 1, "m": 2, "s": -3, "A": -2},
+    "H": {"kg": 1, "m": 2, "s": -2, "A": -2},
+    "T.m/A": {"kg": 1, "m": 1, "s": -2, "A": -2},
+    "N.m2/A2": {"kg": 1, "m": 3, "s": -2, "A": -2},
+}
+DISPLAY_UNITS: dict[str, tuple[str, float]] = {"m": ("mm", 1000.0), "m/s": ("mm/s", 1000.0)}
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One model variable. `depends_on` lists the operands of its equation; for a continuous
+    state, those of its start value (the equilibrium)."""
+
+    name: str
+    causality: str
+    variability: str
+    unit: str | None
+    description: str
+    start: float | None = None
+    initial: str | None = None
+    derivative_of: str | None = None
+    nominal: float | None = None
+    display_unit: str | None = None
+    depends_on: tuple[str, ...] = ()
+
+    @property
+    def c_name(self) -> str:
+        """The identifier in config.h: der(I) -> der_I."""
+        return re.sub(r"\W", "_", self.name).strip("_")
+
+
+def _parameter(name: str, unit: str | None, description: str, start: float,
+               display_unit: str | None = None) -> Variable:
+    return Variable(name, "parameter", "fixed", unit, description, start=start, initial="exact",
+                    display_unit=display_unit)
+
+
+def _output(name: str, unit: str, description: str, depends_on: tuple[str, ...],
+            nominal: float | None = None, display_unit: str | None = None) -> Variable:
+    return Variable(name, "output", "continuous", unit, description, initial="calculated",
+                    nominal=nominal, display_unit=display_unit, depends_on=depends_on)
+
+
+def _derivative(state: str, unit: str, depends_on: tuple[str, ...]) -> Variable:
+    return Variable(f"der({state})", "local", "continuous", unit, f"time derivative of {state}",
+                    initial="calculated", derivative_of=state, depends_on=depends_on)
+
+
+P = PAPER
+VARIABLES: tuple[Variable, ...] = (
+    Variable("time", "independent", "continuous", "s", "simulation time"),
+    Variable("V_coil", "input", "continuous", "V", "absolute coil voltage", start=P.Vo),
+    Variable("zt_dot", "input", "continuous", "m/s", "rail vertical velocity", start=0.0),
+    Variable("M", "input", "continuous", "kg", "suspended mass", start=P.Ms),
+    # G, I, Z_dot are the continuous states; they start at the equilibrium (Io, 0, Go)
+    _output("G", "m", "air gap (continuous state)", ("Go",), P.Go, "mm"),
+    _output("I", "A", "coil current (continuous state)", ("Io",), P.Io),
+    _output("Z_dot", "m/s", "magnet vertical velocity (continuous state)", (), 1.0),
+    _output("B", "T", "flux density B = Kb*I/G", ("Kb", "I", "G")),
+    _output("F", "N", "magnet force F = Kf*I^2/G^2", ("Kf", "I", "G")),
+    _output("Z_ddot", "m/s2", "magnet vertical acceleration g - F/M", ("g", "F", "M")),
+    _derivative("I", "A/s", ("V_coil", "I", "Rc", "Lc", "Nc", "Ap", "Kb", "G", "der(G)")),
+    _derivative("Z_dot", "m/s2", ("Z_ddot",)),
+    _derivative("G", "m/s", ("zt_dot", "Z_dot")),
+    _parameter("Ms", "kg", "nominal suspended mass", P.Ms),
+    _parameter("Go", "m", "nominal air gap", P.Go, "mm"),
+    _parameter("Rc", "Ohm", "coil resistance", P.Rc),
+    _parameter("Lc", "H", "coil leakage inductance", P.Lc),
+    _parameter("Io", "A", "nominal current", P.Io),
+    _parameter("Nc", None, "coil turns", P.Nc),
+    _parameter("Ap", "m2", "pole face area", P.Ap),
+    _parameter("Bo", "T", "nominal flux density", P.Bo),
+    _parameter("g", "m/s2", "gravitational acceleration", P.g),
+    Variable("Kb", "calculatedParameter", "fixed", "T.m/A", "flux constant Bo*Go/Io",
+             initial="calculated", depends_on=("Bo", "Go", "Io")),
+    Variable("Kf", "calculatedParameter", "fixed", "N.m2/A2", "force constant Ms*g*Go^2/Io^2",
+             initial="calculated", depends_on=("Ms", "g", "Go", "Io")),
+    _parameter("rtol", None, "relative tolerance of the co-simulation solver", 1e-10),
+    _parameter("atol", None, "absolute tolerance of the co-simulation solver, relative to "
+               "the states' nominal values", 1e-10),
+)
+del P
+
+LOG_CATEGORIES = {"logEvents": "initialization and mode changes",
+                  "logStatusError": "errors: contact with the rail, non-finite values, misuse"}
+
+
+_BY_NAME = {v.name: v for v in VARIABLES}
+_STATES = {v.derivative_of for v in VARIABLES if v.derivative_of}
+
+
+def runtime_dependencies(v: Variable) -> set[str]:
+    """The inputs and states an output or derivative depends on (FMI ModelStructure)."""
+    if v.name in _STATES:
+        return {v.name}
+    found: set[str] = set()
+    for d in v.depends_on:
+        dep = _BY_NAME[d]
+        if dep.causality == "input" or d in _STATES:
+            found.add(d)
+        elif dep.causality in ("output", "local"):
+            found |= runtime_dependencies(dep)
+    return found
+
+
+def initial_dependencies(v: Variable) -> set[str]:
+    """The inputs and exact parameters an initial unknown depends on, through the states'
+    start values (the equilibrium) and the calculated parameters."""
+    found: set[str] = set()
+    for d in v.depends_on:
+        dep = _BY_NAME[d]
+        if dep.causality == "input" or dep.initial == "exact":
+            found.add(d)
+        else:
+            found |= initial_dependencies(dep)
+    return found
+
+
+def is_initial_unknown(v: Variable) -> bool:
+    return (v.causality in ("output", "calculatedParameter")
+            or (v.initial == "calculated" and (v.derivative_of or v.name in _STATES)))
