@@ -136,6 +136,9 @@ def load_plant_map(path: str | Path, fmu: str | Path | None = None) -> PlantMap:
                                   or not isinstance(timeout_s, int | float) or timeout_s <= 0):
         raise PlantError(f"{where('plant', 'timeout_s')}: timeout_s must be a positive number "
                          "of seconds")
+    if "fmu" in plant and not isinstance(plant["fmu"], str):
+        raise PlantError(f"{where('plant', 'fmu')}: fmu must be the FMU's path as a string, "
+                         "e.g. fmu = \"plant.fmu\" (relative to the map)")
     fmu_path = Path(fmu) if fmu is not None else (
         (path.parent / plant["fmu"]).resolve() if "fmu" in plant else None)
     if fmu_path is None:

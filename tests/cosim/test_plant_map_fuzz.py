@@ -43,15 +43,47 @@ def _toml_value(v) -> str:
     return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
 
 
+VALID = {
+    "plant": {"fmu": "plant.fmu", "interface": "cs", "linear_model": "analytic"},
+    "inputs": {"voltage": "V_coil", "rail_velocity": "zt_dot", "mass": "M"},
+    "outputs": {"gap": {"name": "G", "unit": "m"}, "current": "I",
+                "velocity": {"name": "Z_dot", "scale": 1.0}},
+    "operating_point": {"gap": 0.015, "current": 10.0, "voltage": 100.0},
+    "parameters": {"Rc": 10.0},
+}
+
+
 @st.composite
 def plant_maps(draw) -> str:
-    if draw(st.booleans()) and draw(st.booleans()):
-        return draw(st.text(max_size=60))  # now and then, not TOML at all
+    """A valid map with a few entries changed, dropped or added (so that every check is
+    reached), or now and then arbitrary sections, or not TOML at all."""
+    kind = draw(st.sampled_from(["mutated", "mutated", "mutated", "random", "text"]))
+    if kind == "text":
+        return draw(st.text(max_size=60))
+    if kind == "random":
+        tables = {s: {k: draw(VALUES) for k in draw(st.lists(st.sampled_from(KEYS), max_size=4,
+                                                             unique=True))}
+                  for s in draw(st.lists(st.sampled_from(SECTIONS), max_size=4, unique=True))}
+    else:
+        tables = {s: {k: dict(v) if isinstance(v, dict) else v for k, v in t.items()}
+                  for s, t in VALID.items()}
+        for _ in range(draw(st.integers(1, 3))):
+            # a leaf of the valid map (a role table's entries included), or a new key
+            leaves = [(t, k) for t in tables.values() for k in t if not isinstance(t[k], dict)]
+            leaves += [(v, k) for t in tables.values() for v in t.values()
+                       if isinstance(v, dict) for k in v]
+            table, key = draw(st.sampled_from(leaves))
+            action = draw(st.sampled_from(["replace", "replace", "delete", "add"]))
+            if action == "delete":
+                del table[key]
+            elif action == "add":
+                table[draw(st.sampled_from(KEYS))] = draw(VALUES)
+            else:
+                table[key] = draw(VALUES)
     lines = []
-    for section in draw(st.lists(st.sampled_from(SECTIONS), max_size=5, unique=True)):
+    for section, table in tables.items():
         lines.append(f"[{section}]")
-        for key in draw(st.lists(st.sampled_from(KEYS), max_size=5, unique=True)):
-            lines.append(f"{key} = {_toml_value(draw(VALUES))}")
+        lines += [f"{key} = {_toml_value(value)}" for key, value in table.items()]
     return "\n".join(lines) + "\n"
 
 
