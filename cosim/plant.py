@@ -4,9 +4,8 @@ Names are resolved to value references once, when the plant is opened; per step 
 sets three inputs, advances, and reads three outputs (all SI, converted with the roles' scales).
 
 Those three calls per step (set, doStep, get) go straight to the FMU's C functions through
-ctypes, with the value references, value buffers and arguments made once (`_RawCalls`): FMPy's
-wrappers build new ctypes arrays and lists on every call, which costs several times the C call.
-Everything else (instantiate, initialise, reset, Model Exchange) goes through FMPy.
+ctypes (cosim.fmi_calls); everything else (instantiate, initialise, reset, Model Exchange) goes
+through FMPy.
 """
 
 from __future__ import annotations
@@ -14,8 +13,7 @@ from __future__ import annotations
 import os
 import shutil
 from collections.abc import Callable
-from ctypes import byref, c_bool, c_double, c_int, c_size_t, c_uint32, c_void_p
-from functools import partial
+from ctypes import byref
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +30,7 @@ from fmpy.fmi3 import FMU3Model, FMU3Slave
 
 from cosim.archive import safe_extract
 from cosim.errors import PlantError, SimulationError
+from cosim.fmi_calls import DISCARD, WARNING, RawCalls
 from cosim.interface import PlantInterface, Signal
 from cosim.plant_check import ResolvedRole, inspect_plant
 
@@ -109,7 +108,7 @@ class FmuPlant:
         # takes any step size (FMI: canGetAndSetFMUstate, canHandleVariableCommunication...).
         redo = kind == "cs" and bool(type_.canGetAndSetFMUstate
                                      and type_.canHandleVariableCommunicationStepSize)
-        self._raw = _RawCalls(self.fmu, self.is_fmi2, kind == "cs", self._in.vrs,
+        self._raw = RawCalls(self.fmu, self.is_fmi2, kind == "cs", self._in.vrs,
                               self._out.vrs, redo)
         if kind == "cs":
             # A closure instead of the method: it reads its buffers and FMI handles as cell
@@ -185,14 +184,14 @@ class FmuPlant:
         raw.in_values[0], raw.in_values[1], raw.in_values[2] = self._in.to_fmu_values(
             voltage, rail_velocity, mass)
         status = raw.set_inputs()
-        if status > _WARNING:
+        if status > WARNING:
             self._failed(raw.set_name, status, "step", t_s)
         self.time_s = t_s
         with self._fmi_errors("step"):
             self._integrate(t_s, t_s + step_s)
         self.time_s = t_s + step_s
         status = raw.get_outputs()
-        if status > _WARNING:
+        if status > WARNING:
             self._failed(raw.get_name, status, "reading outputs", self.time_s)
         return self._out.to_si_values(raw.out_values)
 
@@ -201,13 +200,13 @@ class FmuPlant:
         raw = self._raw
         raw.in_values[: raw.n_in] = self._in.to_fmu(inputs_si)
         status = raw.set_inputs()
-        if status > _WARNING:
+        if status > WARNING:
             self._failed(raw.set_name, status, "setting inputs", self.time_s)
 
     def outputs(self) -> np.ndarray:
         raw = self._raw
         status = raw.get_outputs()
-        if status > _WARNING:
+        if status > WARNING:
             self._failed(raw.get_name, status, "reading outputs", self.time_s)
         return self._out.to_si(list(raw.out_values))
 
@@ -234,7 +233,7 @@ class FmuPlant:
                 self._checked(raw.save_state(), raw.save_name, t_sub)
                 raw.now.value, raw.step.value = t_sub, half
                 status = raw.do_step()
-                if status == _DISCARD:
+                if status == DISCARD:
                     cover(t_sub, half)
                 else:
                     self._checked(status, raw.do_step_name, t_sub)
@@ -242,7 +241,7 @@ class FmuPlant:
         cover(t_s, step_s)
 
     def _checked(self, status: int, function: str, t_s: float) -> None:
-        if status > _WARNING:
+        if status > WARNING:
             self._failed(function, status, "step", t_s)
 
     def _log_tail(self) -> str:
@@ -365,71 +364,7 @@ class _FmiErrors:
         return False
 
 
-_WARNING = 1  # fmi2Warning = fmi3Warning: a warning is logged and the run goes on
-_DISCARD = 2  # fmi2Discard = fmi3Discard: the step was not done; a shorter one may be
 MAX_SPLIT = 64  # a discarded step is redone in halves down to 1/64 of the communication step
-
-
-class _RawCalls:
-    """Set inputs, doStep and get outputs through ctypes, with every argument made once.
-
-    `dll[name]` is a new function object (FMPy keeps its own, with argtypes, on `dll.name`);
-    without argtypes ctypes passes the prepared ctypes objects as they are, which is the
-    cheapest call it has. Only the values in `in_values`, `now` and `step` change per step.
-    """
-
-    def __init__(self, fmu, is_fmi2: bool, cs: bool, in_vrs: list[int], out_vrs: list[int],
-                 redo: bool = False) -> None:
-        instance = c_void_p(fmu.component)
-        self.n_in = len(in_vrs)
-        # three slots even without a mass input: the FMU reads only the first n_in
-        self.in_values = (c_double * 3)()
-        self.out_values = (c_double * len(out_vrs))()
-        in_refs = (c_uint32 * self.n_in)(*in_vrs)
-        out_refs = (c_uint32 * len(out_vrs))(*out_vrs)
-        n_in, n_out = c_size_t(self.n_in), c_size_t(len(out_vrs))
-        self.now, self.step = c_double(), c_double()
-        if is_fmi2:
-            self.set_name, self.get_name, self.do_step_name = (
-                "fmi2SetReal", "fmi2GetReal", "fmi2DoStep")
-            set_args = (instance, in_refs, n_in, self.in_values)
-            get_args = (instance, out_refs, n_out, self.out_values)
-            # noSetFMUStatePriorToCurrentPoint = fmi2True, as FMPy's doStep passes it
-            step_args = (instance, self.now, self.step, c_int(1))
-        else:
-            self.set_name, self.get_name, self.do_step_name = (
-                "fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep")
-            set_args = (instance, in_refs, n_in, self.in_values, n_in)
-            get_args = (instance, out_refs, n_out, self.out_values, n_out)
-            # the flags fmi3DoStep returns are not used, as with FMPy's doStep before
-            self._flags = (c_bool(), c_bool(), c_bool(), c_double())
-            step_args = (instance, self.now, self.step, c_bool(True),
-                         *(byref(flag) for flag in self._flags))
-        # partial: the bound arguments are passed from C, without a Python frame per call
-        self.set_inputs = partial(_c_function(fmu, self.set_name), *set_args)
-        self.get_outputs = partial(_c_function(fmu, self.get_name), *get_args)
-        if cs:  # a Model Exchange-only FMU has no doStep
-            self.do_step = partial(_c_function(fmu, self.do_step_name), *step_args)
-        # with redo: the state before each step is saved (the FMU reuses one state object),
-        # so that a discarded step can be redone shorter from there
-        self.save_state = self.restore_state = None
-        if redo:
-            self.state = c_void_p()
-            self.save_name, self.restore_name, self.free_name = (
-                ("fmi2GetFMUstate", "fmi2SetFMUstate", "fmi2FreeFMUstate") if is_fmi2 else
-                ("fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState"))
-            self.save_state = partial(_c_function(fmu, self.save_name), instance,
-                                      byref(self.state))
-            self.restore_state = partial(_c_function(fmu, self.restore_name), instance,
-                                         self.state)
-            self.free_state = partial(_c_function(fmu, self.free_name), instance,
-                                      byref(self.state))
-
-
-def _c_function(fmu, name: str):
-    function = fmu.dll[name]
-    function.restype = c_int  # every FMI function used here returns its status
-    return function
 
 
 def _cs_step_values(plant: FmuPlant) -> Callable[[float, float, float, float, float],
@@ -448,21 +383,21 @@ def _cs_step_values(plant: FmuPlant) -> Callable[[float, float, float, float, fl
             voltage, rail_velocity, mass = port_in.to_fmu_values(voltage, rail_velocity, mass)
         values[0], values[1], values[2] = voltage, rail_velocity, mass
         status = set_inputs()
-        if status > _WARNING:
+        if status > WARNING:
             failed(raw.set_name, status, "step", t_s)
         if save_state is not None:
             status = save_state()
-            if status > _WARNING:
+            if status > WARNING:
                 failed(raw.save_name, status, "step", t_s)
         now.value, step.value = t_s, step_s
         status = do_step()
-        if status == _DISCARD:
+        if status == DISCARD:
             plant._redo_discarded(t_s, step_s)
-        elif status > _WARNING:
+        elif status > WARNING:
             failed(raw.do_step_name, status, "step", t_s)
         plant.time_s = t_s + step_s
         status = get_outputs()
-        if status > _WARNING:
+        if status > WARNING:
             failed(raw.get_name, status, "reading outputs", t_s + step_s)
         if convert_out:
             return port_out.to_si_values(y)
