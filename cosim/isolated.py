@@ -70,7 +70,7 @@ class IsolatedPlant:
         self.time_s = float("nan")
         self._stopped: str | None = None  # why the child is gone, once it is
         self._prefix = "fmi"
-        n_in, self._n_out = len(interface.inputs()), len(interface.outputs())
+        n_in = len(interface.inputs())
         self._step_request = struct.Struct(f"<c{2 + n_in}d")
         self._request_buffer = bytearray(self._step_request.size)
         fd, log_path = tempfile.mkstemp(prefix="maglev-plant-", suffix=".log")

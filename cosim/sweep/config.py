@@ -100,10 +100,6 @@ class SweepConfig:
         """Number of runs."""
         return math.prod(len(f.values) for f in self.grid) * (self.count if self.sampled else 1)
 
-    def base_value(self, address: str):
-        section, key = address.split(".", 1)
-        return getattr(self, section).get(key)
-
 
 class _Where:
     """Names a key and, where it can be found in the TOML text, its line."""
