@@ -11,6 +11,7 @@ import pytest
 from faults import FAULT_INTERFACE, fault_fmus_in, fault_parameters
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from plant_maps import project_map
 
 from cosim.cli import main
 from cosim.interface import own_plant_interface
@@ -197,21 +198,8 @@ def test_cli_isolated_crash_exits_1_and_keeps_a_truncated_result(faulty, tmp_pat
 
     parameters = "\n".join(f"{k} = {v}" for k, v in fault_parameters("segfault", FAULT_S).items())
     plant_map = tmp_path / "faulty.toml"
-    plant_map.write_text(f"""\
-[plant]
-fmu = "{faulty.fmu}"
-{"isolate = true" if how == "map" else ""}
-[inputs]
-voltage = "V_coil"
-rail_velocity = "zt_dot"
-mass = "M"
-[outputs]
-gap = "G"
-current = "I"
-velocity = "Z_dot"
-[parameters]
-{parameters}
-""")
+    plant_map.write_text(project_map(faulty.fmu, plant="isolate = true" if how == "map" else "",
+                                     tail=f"[parameters]\n{parameters}\n"))
     out = tmp_path / "run"
     args = ["run", "--plant-map", str(plant_map), "--scenario", "none", "--stop", "0.1",
             "--no-plot", "--out", str(out)] + (["--isolate"] if how == "flag" else [])

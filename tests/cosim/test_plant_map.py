@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from plant_maps import project_map
 
 from controllers import lqr_gain, paper_model
 from cosim import run
@@ -104,19 +105,8 @@ def test_third_party_gap_in_mm_reaches_the_master_in_metres(third_party_map):
 def own_map(tmp_path: Path, fmus, extra: str = "", linear_model: str = "fmu",
             gap: str = '"G"') -> Path:
     path = tmp_path / "own.toml"
-    path.write_text(f"""\
-[plant]
-fmu = "{fmus.fmi2}"
-linear_model = "{linear_model}"
-[inputs]
-voltage = "V_coil"
-rail_velocity = "zt_dot"
-mass = "M"
-[outputs]
-gap = {gap}
-current = "I"
-velocity = {{ name = "Z_dot", scale = 1.0 }}
-{extra}""")
+    path.write_text(project_map(fmus.fmi2, plant=f'linear_model = "{linear_model}"', gap=gap,
+                                velocity='{ name = "Z_dot", scale = 1.0 }', tail=extra))
     return path
 
 

@@ -1,25 +1,15 @@
 """A sweep over a plant given by a plant map: the map's plant, linear model and gains are used."""
 
 import pytest
+from plant_maps import project_map
 
 from cosim import run
 from cosim.sweep import run_sweep
 
-MAP = """\
-[plant]
-fmu = "{fmu}"
-linear_model = "analytic"
-[inputs]
-voltage = "V_coil"
-rail_velocity = "zt_dot"
-mass = "M"
-[outputs]
-gap = "G"
-current = "I"
-velocity = "Z_dot"
-[parameters]
-Rc = 11.0
-"""
+
+def analytic_map(fmu) -> str:
+    return project_map(fmu, plant='linear_model = "analytic"', tail="[parameters]\nRc = 11.0\n")
+
 
 SWEEP = """\
 [run]
@@ -33,7 +23,7 @@ name = "track"
 
 
 def test_sweep_runs_the_mapped_plant_with_the_maps_design(tmp_path, fmus):
-    (tmp_path / "map.toml").write_text(MAP.format(fmu=fmus.fmi2))
+    (tmp_path / "map.toml").write_text(analytic_map(fmus.fmi2))
     (tmp_path / "sweep.toml").write_text(SWEEP)
     result = run_sweep(tmp_path / "sweep.toml", out_dir=tmp_path / "out", workers=1,
                        progress=None, plot=False)
@@ -50,7 +40,7 @@ def test_sweep_runs_the_mapped_plant_with_the_maps_design(tmp_path, fmus):
 def test_redesign_of_a_plant_with_its_own_matrices_is_refused(tmp_path, fmus):
     from cosim.errors import ConfigError
 
-    map_text = MAP.format(fmu=fmus.fmi2).replace('linear_model = "analytic"',
+    map_text = analytic_map(fmus.fmi2).replace('linear_model = "analytic"',
                                                  'linear_model = "fmu"')
     (tmp_path / "map.toml").write_text(map_text)
     (tmp_path / "sweep.toml").write_text(SWEEP + "[controller]\nredesign = true\n")
