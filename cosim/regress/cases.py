@@ -18,7 +18,7 @@ import numpy as np
 from controllers import CONTROLLERS
 from cosim.interface import PlantInterface, own_plant_interface
 from cosim.master import COLUMNS, UNITS, time_grid
-from cosim.regress.compare import Tolerance
+from cosim.regress.compare import Span, Tolerance
 from cosim.regress.reference import as_table
 from cosim.regress.tolerances import CLOSED_LOOP, OPEN_LOOP
 from fmu.parameters import PAPER
@@ -47,6 +47,10 @@ class _FmuCase:
     def options(self) -> dict[str, float]:
         return {"StartTime": 0.0, "StopTime": self.stop_s, "StepSize": self.step_s,
                 "RelTol": self.rtol}
+
+    def span(self) -> Span:
+        """What a run of the case covers: the times its stored reference must span."""
+        return Span(self.options["StartTime"], self.stop_s, self.keep_every * self.step_s)
 
 
 @dataclass

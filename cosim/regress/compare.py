@@ -1,14 +1,21 @@
 """Result against reference: the strict per-sample comparator, and the cross-check band test.
 
-Strict (the default): every reference time must be a time of the result (the master's grid is
-t0 + k·h, so times match to rounding); there, signal by signal,
+Both modes first check that the reference covers the run (`Span`): its first row at the run's
+start time, its last row at the stop time, and no two rows further apart than `MAX_GAP` times
+the case's storage interval. A reference cut short, or with rows deleted, would otherwise be
+compared only where it still has rows and pass: it fails instead, saying how it falls short.
+
+Strict (the default): every reference time must then be a time of the result (the master's grid
+is t0 + k·h, so times match to rounding); there, signal by signal,
 
     |result − reference| ≤ atol + rtol·|reference|
 
 Every column of either side must be in the other. The band test of the FMI cross-check
 (`fmpy.util.validate_result`) is offered as the loose mode: it passes a signal when fewer than
 10 % of its samples leave a band 10 % of the signal's range wide and 20 resampled points long,
-so a one-step delay, a 5 % gain error or a missing column all pass it.
+so a one-step delay, a 5 % gain error or a missing column all pass it. The band test ignores
+result samples outside the reference's times, so loose mode also requires the result to reach
+both ends of the reference (a run that ended early fails in either mode).
 """
 
 from __future__ import annotations
@@ -24,6 +31,51 @@ from cosim.errors import ConfigError
 
 MODES = ("strict", "loose")
 LOOSE_MAX_OUTSIDE = 0.1  # the cross-check rule: "passed" below 10 % of samples outside the band
+# Stored rows are k·interval apart (the last one may be closer): one deleted row makes a gap of
+# two intervals, so anything above 1.5 is a reference with rows missing, whatever the rounding.
+MAX_GAP = 1.5
+
+
+@dataclass(frozen=True)
+class Span:
+    """What a run covers, and so what its reference must cover: rows at start_s and at stop_s,
+    none more than MAX_GAP·interval_s after the one before (interval_s: the storage interval,
+    the communication step times the case's keep_every)."""
+
+    start_s: float
+    stop_s: float
+    interval_s: float
+
+
+def same_time(a: np.ndarray | float, b: np.ndarray | float) -> np.ndarray | bool:
+    """Times equal to rounding: the grid t0 + k·h is computed, not accumulated."""
+    return np.abs(np.subtract(a, b)) <= 1e-9 * np.maximum(1.0, np.abs(b))
+
+
+def coverage_problem(t_reference: np.ndarray, span: Span) -> str:
+    """Why the reference times do not cover the run ("" when they do)."""
+    if len(t_reference) == 0:
+        return "the reference has no rows (restore the reference file or refresh it with --update)"
+    first, last = float(t_reference[0]), float(t_reference[-1])
+    problems = []
+    if not same_time(first, span.start_s):
+        problems.append(f"the reference starts at t = {first:.6g} s, the run at "
+                        f"{span.start_s:.6g} s")
+    if not same_time(last, span.stop_s):
+        problems.append(f"the reference ends at t = {last:.6g} s, the run at {span.stop_s:.6g} s"
+                        + (" (truncated)" if last < span.stop_s else ""))
+    gaps = np.diff(t_reference)
+    wide = np.flatnonzero(gaps > MAX_GAP * span.interval_s)
+    if len(wide):
+        k = int(wide[0])
+        more = f", and {len(wide) - 1} more such gap(s)" if len(wide) > 1 else ""
+        problems.append(
+            f"the reference has no row from t = {t_reference[k]:.6g} to {t_reference[k + 1]:.6g}"
+            f" s ({gaps[k] / span.interval_s:.3g} times its {span.interval_s:g} s interval, at "
+            f"most {MAX_GAP:g} allowed){more}: rows are missing")
+    if not problems:
+        return ""
+    return "; ".join(problems) + " (restore the reference file or refresh it with --update)"
 
 
 @dataclass(frozen=True)
@@ -130,23 +182,28 @@ def align(t_result: np.ndarray, t_reference: np.ndarray) -> tuple[np.ndarray, np
     j = np.clip(np.searchsorted(t_result, t_reference), 1, max(len(t_result) - 1, 1))
     j = np.where(np.abs(t_result[j - 1] - t_reference) <= np.abs(t_result[j] - t_reference),
                  j - 1, j)
-    matched = np.abs(t_result[j] - t_reference) <= 1e-9 * np.maximum(1.0, np.abs(t_reference))
-    return j, matched
+    return j, same_time(t_result[j], t_reference)
+
+
+def _joined(*problems: str) -> str:
+    return "; ".join(p for p in problems if p)
 
 
 def compare_strict(result: np.ndarray, reference: np.ndarray,
-                   tolerances: Mapping[str, Tolerance]) -> Comparison:
+                   tolerances: Mapping[str, Tolerance], span: Span) -> Comparison:
     """Sample by sample at the reference's times; see the module docstring for the rule."""
     t_res, t_ref = result["time"], reference["time"]
+    covers = coverage_problem(t_ref, span)
     if len(t_res) == 0:
-        return Comparison("strict", _missing(result, reference), "the result is empty")
+        return Comparison("strict", _missing(result, reference),
+                          _joined(covers, "the result is empty"))
     j, matched = align(t_res, t_ref)
-    grid_problem = ""
+    grid_problem = covers
     if not matched.all():
         t_miss = t_ref[~matched][0]
-        grid_problem = (f"the result has no sample at t = {t_miss:.6g} s (it covers "
-                        f"{t_res[0]:.6g} to {t_res[-1]:.6g} s): a different step or a run "
-                        "that ended early")
+        grid_problem = _joined(covers, f"the result has no sample at t = {t_miss:.6g} s (it "
+                               f"covers {t_res[0]:.6g} to {t_res[-1]:.6g} s): a different step "
+                               "or a run that ended early")
     checks = _missing(result, reference)
     t = t_ref[matched]
     for name in _columns(reference):
@@ -172,11 +229,21 @@ def compare_strict(result: np.ndarray, reference: np.ndarray,
     return Comparison("strict", _sorted(checks, reference, result), grid_problem)
 
 
-def compare_loose(result: np.ndarray, reference: np.ndarray) -> Comparison:
-    """The FMI cross-check band test, signal by signal (what `validate_result` does for all)."""
+def compare_loose(result: np.ndarray, reference: np.ndarray, span: Span) -> Comparison:
+    """The FMI cross-check band test, signal by signal (what `validate_result` does for all),
+    after the same coverage check of the reference as strict mode, and of the result."""
     checks = []
     t_res = result["time"]
     t_ref = np.array(reference["time"])  # validate_signal nudges duplicate times in place
+    grid_problem = coverage_problem(t_ref, span)
+    if len(t_res) == 0:
+        return Comparison("loose", _missing(result, reference),
+                          _joined(grid_problem, "the result is empty"))
+    if len(t_ref) and (t_res[0] > t_ref[0] and not same_time(t_res[0], t_ref[0])
+                       or t_res[-1] < t_ref[-1] and not same_time(t_res[-1], t_ref[-1])):
+        grid_problem = _joined(grid_problem, f"the result covers {t_res[0]:.6g} to "
+                               f"{t_res[-1]:.6g} s, the reference {t_ref[0]:.6g} to "
+                               f"{t_ref[-1]:.6g} s: a run that ended early")
     for name in _columns(reference):
         if name not in result.dtype.names:
             # validate_result compares the result's columns only: it does not see this one
@@ -193,16 +260,16 @@ def compare_loose(result: np.ndarray, reference: np.ndarray) -> Comparison:
             first_fail_s=float(t_res[outside][0]) if fails else None,
             failed_samples=int(np.sum(outside)), samples=len(outside), band_test=True,
         ))
-    return Comparison("loose", _sorted(checks, reference, result))
+    return Comparison("loose", _sorted(checks, reference, result), grid_problem)
 
 
 def compare(result: np.ndarray, reference: np.ndarray, tolerances: Mapping[str, Tolerance],
-            mode: str = "strict") -> Comparison:
-    """Compare in the given mode ("strict" or "loose")."""
+            span: Span, mode: str = "strict") -> Comparison:
+    """Compare in the given mode ("strict" or "loose") over the run's span."""
     if mode == "strict":
-        return compare_strict(result, reference, tolerances)
+        return compare_strict(result, reference, tolerances, span)
     if mode == "loose":
-        return compare_loose(result, reference)
+        return compare_loose(result, reference, span)
     raise ConfigError(f"unknown comparison mode {mode!r}: choose one of {', '.join(MODES)}")
 
 

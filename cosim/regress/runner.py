@@ -12,7 +12,13 @@ import numpy as np
 from cosim.errors import ConfigError, SimulationError
 from cosim.regress.cases import CASES, Case, stored_rows
 from cosim.regress.compare import Comparison, compare, compare_strict
-from cosim.regress.reference import BadReference, Reference, read_reference, write_reference
+from cosim.regress.reference import (
+    BadReference,
+    Reference,
+    paths,
+    read_reference,
+    write_reference,
+)
 from cosim.regress.tolerances import MEASURED_CS_ME
 
 # The references live beside the tests of the checkout this package runs from.
@@ -59,7 +65,13 @@ def select_cases(name: str | None = None) -> list[Case]:
 
 def check_case(case: Case, reference_dir: Path = DEFAULT_REFERENCE_DIR,
                mode: str = "strict") -> CaseCheck:
-    """Read the case's reference, run the case (from the stored inputs) and compare."""
+    """Read the case's reference, run the case (from the stored inputs) and compare.
+
+    The reference must cover what the case runs (`case.span()`), and its `_ref.opt` must state
+    the case's options. Rows that disagree with their own `_ref.opt` therefore always fail the
+    case: a CSV cut short under an intact `_ref.opt` fails the coverage check, a `_ref.opt`
+    edited to match the short CSV fails the options check (and the coverage check too).
+    """
     ref = read_reference(reference_dir / case.name, case.name)
     wants_inputs = case.input_table() is not None
     if wants_inputs and ref.inputs is None:
@@ -71,17 +83,18 @@ def check_case(case: Case, reference_dir: Path = DEFAULT_REFERENCE_DIR,
     outcome = case.simulate(ref.inputs if wants_inputs else None)
     if outcome.message:
         problems.append(f"the run failed: {outcome.message.splitlines()[0]}")
-    comparison = compare(outcome.data, ref.data, case.tolerances, mode)
+    comparison = compare(outcome.data, ref.data, case.tolerances, case.span(), mode)
     return CaseCheck(case, comparison, outcome.data, ref, problems)
 
 
 def update_case(case: Case, reference_dir: Path = DEFAULT_REFERENCE_DIR) -> CaseUpdate:
     """Run the case and rewrite its reference folder; report how the series changed."""
     folder = reference_dir / case.name
+    had_reference = paths(folder, case.name)["ref"].exists()
     try:
-        old = read_reference(folder, case.name)
-    except BadReference:
-        old = None
+        old, unreadable = read_reference(folder, case.name), ""
+    except BadReference as e:
+        old, unreadable = None, str(e)
     inputs = case.input_table()
     outcome = case.simulate(inputs)
     if outcome.message:
@@ -90,9 +103,18 @@ def update_case(case: Case, reference_dir: Path = DEFAULT_REFERENCE_DIR) -> Case
     data = stored_rows(case, outcome.data)
     files = write_reference(folder, case.name, data, case.options, readme(case, len(data)),
                             inputs)
-    if old is None:
+    if old is None and not had_reference:
         return CaseUpdate(case.name, "new", f"{len(data)} rows", files)
-    change = compare_strict(data, old.data, case.tolerances)
+    if old is None:
+        return CaseUpdate(case.name, "changed", f"{len(data)} rows replace an unreadable "
+                          f"reference: {unreadable}", files)
+    change = compare_strict(data, old.data, case.tolerances, case.span())
+    options = [f"{name} {old.options[name]:g} → {value:g}" for name, value in case.options.items()
+               if old.options[name] != value]
+    if options:
+        return CaseUpdate(case.name, "changed", "; ".join(
+            [f"options changed: {', '.join(options)}",
+             *([] if change.passed else [change.summary()])]), files)
     if change.passed:
         worst = max(change.signals, key=lambda s: s.ratio)
         if worst.worst_error == 0 and len(old.data) == len(data):

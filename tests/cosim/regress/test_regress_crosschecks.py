@@ -25,7 +25,7 @@ def fresh_rows(check):
 def test_model_exchange_matches_the_co_simulation_run(checks, base, version):
     me = checks[f"{base}-me-fmi{version}"]
     cs = checks[f"{base}-cs-fmi{version}"]
-    c = compare_strict(me.result, fresh_rows(cs), cs.case.tolerances)
+    c = compare_strict(me.result, fresh_rows(cs), cs.case.tolerances, cs.case.span())
     assert c.passed, c.summary()
     # The tolerances are ~5x the worst CS-vs-ME difference measured: staying under half of
     # them shows the solvers still agree as closely as when the tolerances were chosen.
@@ -37,7 +37,8 @@ def test_model_exchange_matches_the_co_simulation_run(checks, base, version):
 def test_fmi3_matches_the_fmi2_reference(checks, base, interface):
     fmi3 = checks[f"{base}-{interface}-fmi3"]
     fmi2 = checks[f"{base}-{interface}-fmi2"]
-    c = compare_strict(fmi3.result, fresh_rows(fmi2), fmi2.case.tolerances)
+    c = compare_strict(fmi3.result, fresh_rows(fmi2), fmi2.case.tolerances,
+                       fmi2.case.span())
     assert c.passed, c.summary()
     # Same C model behind both FMI versions: measured bit for bit identical.
     assert ratio(c) == 0.0, c.summary()
@@ -55,7 +56,7 @@ def test_fmpy_simulate_fmu_matches_the_master_on_the_open_loop_case(fmus, checks
         start_time=ref.options["StartTime"], stop_time=ref.options["StopTime"],
         output_interval=ref.options["StepSize"], input=ref.inputs, output=names,
         start_values=PAPER.as_dict())
-    c = compare_strict(result, check.result, check.case.tolerances)
+    c = compare_strict(result, check.result, check.case.tolerances, check.case.span())
     assert c.passed, c.summary()
     # The same FMU calls in the same order: measured bit for bit identical.
     assert ratio(c) == 0.0, c.summary()
