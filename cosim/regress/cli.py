@@ -1,7 +1,8 @@
 """`maglev-cosim regress`: run the regression cases against their references, or refresh them.
 
 The main CLI wires it in with `add_parser(subparsers)` and calls `command(args)`; user mistakes
-(an unknown case, a missing or malformed reference) are `CosimError`s, printed as one line.
+(an unknown case, a missing or malformed reference, a file that cannot be written) are
+`CosimError`s, printed as one line.
 """
 
 from __future__ import annotations
@@ -39,6 +40,9 @@ def command(args: argparse.Namespace) -> int:
     cases = select_cases(args.case)
     # an unwritable target is said before any case runs, not as a traceback after them all
     if args.report is not None:
+        if args.report.is_dir():
+            raise ConfigError(f"--report {args.report} is a folder: give a file name, e.g. "
+                              f"--report {args.report / 'regress.md'}")
         prepare_dir(args.report.parent if str(args.report.parent) else Path("."))
     if args.update:
         prepare_dir(args.reference)

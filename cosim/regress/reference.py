@@ -12,7 +12,13 @@ One folder per case, named after it:
 Files are written with `fmpy.util.write_csv` (full precision, so a rerun on the same machine
 reproduces them exactly) and the options are checked with `fmpy.util.read_ref_opt_file`, so FMU
 tools that read cross-check folders read these too. FMPy's `read_csv` trusts its input; the
-reader here checks every line first, because a hand-edited reference is the usual culprit.
+reader here checks every line first, because a hand-edited reference is the usual culprit. The
+files are UTF-8 (in practice ASCII); a file saved in another encoding (UTF-16 from an editor,
+a byte-order mark) is an error naming the file, not a decoding traceback.
+
+A case folder is written as a set, atomically (`cosim.regress.atomic.replace_files`): a failed
+`--update` keeps the old reference whole, and the temporaries of a killed one are deleted by
+the next.
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ import numpy as np
 from fmpy.util import read_ref_opt_file, write_csv
 
 from cosim.errors import CosimError
+from cosim.regress.atomic import CannotWrite, locked, remove_leftovers, replace_files
 
 OPTION_NAMES = ("StartTime", "StopTime", "StepSize", "RelTol")
 
@@ -58,13 +65,42 @@ def as_table(columns: tuple[str, ...] | list[str], data: np.ndarray) -> np.ndarr
     return table
 
 
-def read_csv(path: Path) -> np.ndarray:
-    """A cross-check CSV as a structured array; raises BadReference naming file and line."""
-    if not path.is_file():
+# What an editor may have saved instead of plain UTF-8, by the bytes it starts with.
+_BYTE_ORDER_MARKS = ((b"\xff\xfe\x00\x00", "UTF-32"), (b"\x00\x00\xfe\xff", "UTF-32"),
+                     (b"\xff\xfe", "UTF-16"), (b"\xfe\xff", "UTF-16"),
+                     (b"\xef\xbb\xbf", "UTF-8 with a byte-order mark"))
+
+
+def read_text(path: Path) -> str:
+    """A reference file's text; raises BadReference naming the file when it is missing,
+    unreadable or not plain UTF-8."""
+    if not path.exists():
         raise BadReference(f"{path}: file not found (run `maglev-cosim regress --update` to "
                            "write the references)")
-    with open(path, encoding="utf-8") as f:
-        lines = f.read().splitlines()
+    if not path.is_file():
+        raise BadReference(f"{path}: not a file (remove it, then refresh with `maglev-cosim "
+                           "regress --update`)")
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise BadReference(f"{path}: cannot read it: {e.strerror or e}") from e
+    mark = next(((m, name) for m, name in _BYTE_ORDER_MARKS if raw.startswith(m)), None)
+    if mark is not None:
+        raise BadReference(f"{path}: saved as {mark[1]} (it starts with the bytes "
+                           f"{mark[0].hex(' ').upper()}); a reference is plain UTF-8 text "
+                           "without a byte-order mark: save it so, or restore it")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw[:e.start].count(b"\n") + 1
+        raise BadReference(f"{path}:{line}: byte 0x{raw[e.start]:02x} is not UTF-8 text; a "
+                           "reference is plain UTF-8 (ASCII): restore it or refresh it with "
+                           "--update") from None
+
+
+def read_csv(path: Path) -> np.ndarray:
+    """A cross-check CSV as a structured array; raises BadReference naming file and line."""
+    lines = read_text(path).splitlines()
     if not lines:
         raise BadReference(f"{path}:1: empty file; expected a quoted header starting with "
                            '"time"')
@@ -109,19 +145,15 @@ def read_csv(path: Path) -> np.ndarray:
 
 def read_opt(path: Path) -> dict[str, float]:
     """A `_ref.opt` file: the four options, checked as FMPy checks them, errors by line."""
-    if not path.is_file():
-        raise BadReference(f"{path}: file not found (run `maglev-cosim regress --update` to "
-                           "write the references)")
-    with open(path, encoding="utf-8") as f:
-        for number, line in enumerate(f, 1):
-            parts = line.split(",")
-            if len(parts) != 2:
-                raise BadReference(f"{path}:{number}: {line.strip()!r}; expected 'Name, value'")
-            try:
-                float(parts[1])
-            except ValueError:
-                raise BadReference(f"{path}:{number}: {parts[0].strip()} = "
-                                   f"{parts[1].strip()!r} is not a number") from None
+    for number, line in enumerate(read_text(path).splitlines(), 1):
+        parts = line.split(",")
+        if len(parts) != 2:
+            raise BadReference(f"{path}:{number}: {line.strip()!r}; expected 'Name, value'")
+        try:
+            float(parts[1])
+        except ValueError:
+            raise BadReference(f"{path}:{number}: {parts[0].strip()} = "
+                               f"{parts[1].strip()!r} is not a number") from None
     try:
         opts = read_ref_opt_file(str(path))
     except Exception as e:  # FMPy raises bare Exceptions for a missing or inconsistent option
@@ -142,17 +174,27 @@ def read_reference(folder: Path, case: str) -> Reference:
 
 def write_reference(folder: Path, case: str, data: np.ndarray, options: dict[str, float],
                     readme: str, inputs: np.ndarray | None = None) -> list[Path]:
-    """Write (or overwrite) one case folder; returns the files written."""
-    folder.mkdir(parents=True, exist_ok=True)
+    """Write (or overwrite) one case folder as a set; returns the files written.
+
+    Every file goes to a temporary first; only when all are complete do they replace the old
+    ones (a stale `_in.csv` is deleted with them), so a full disk or a file-size limit leaves
+    the old reference whole. Temporaries left by a killed update are deleted first, under a
+    lock on the folder that a concurrent update waits for.
+    """
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CannotWrite(f"cannot create reference folder {folder}: {e.strerror or e}") from e
     files = paths(folder, case)
-    write_csv(files["ref"], data)
-    with open(files["opt"], "w", encoding="utf-8") as f:
-        f.writelines(f"{name}, {float(options[name])!r}\n" for name in OPTION_NAMES)
-    written = [files["ref"], files["opt"]]
+    opt = "".join(f"{name}, {float(options[name])!r}\n" for name in OPTION_NAMES)
+    # The series is renamed last: a kill between the renames leaves at worst the old series
+    # beside new options, which `check_case` reports if they differ.
+    writers = {files["opt"]: lambda tmp: tmp.write_text(opt, encoding="utf-8"),
+               files["readme"]: lambda tmp: tmp.write_text(readme, encoding="utf-8")}
     if inputs is not None:
-        write_csv(files["in"], inputs)
-        written.append(files["in"])
-    elif files["in"].exists():
-        files["in"].unlink()
-    files["readme"].write_text(readme, encoding="utf-8")
-    return [*written, files["readme"]]
+        writers[files["in"]] = lambda tmp: write_csv(tmp, inputs)
+    writers[files["ref"]] = lambda tmp: write_csv(tmp, data)
+    with locked(folder):
+        remove_leftovers(folder, [p.name for p in files.values()])
+        replace_files(writers, remove=[] if inputs is not None else [files["in"]])
+    return list(writers)

@@ -7,6 +7,14 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.regress.atomic import (
+    CannotWrite,
+    Writer,
+    locked,
+    remove_leftovers,
+    replace_files,
+    replace_folder,
+)
 from cosim.regress.compare import SignalCheck, align
 from cosim.regress.runner import CaseCheck
 
@@ -51,8 +59,19 @@ def text_table(checks: list[CaseCheck]) -> str:
 
 
 def write_markdown(checks: list[CaseCheck], path: Path) -> list[Path]:
-    """The table as Markdown, and beside it `<stem>_plots/` with one PNG per failing signal."""
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """The table as Markdown, and beside it `<stem>_plots/` with one PNG per failing signal.
+
+    Written atomically: the plots as a whole new folder that replaces the old one (so no plot
+    of an earlier report stays beside this one), then the Markdown through a temporary file;
+    a write that fails keeps the previous report. Temporaries of a killed writer are removed.
+    """
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CannotWrite(f"cannot create folder {path.parent}: {e.strerror or e}") from e
+    if path.is_dir():
+        raise CannotWrite(f"--report {path} is a folder: give a file name, e.g. "
+                          f"{path / 'regress.md'}")
     mode = checks[0].comparison.mode if checks else "strict"
     unit = "|result − reference|" if mode == "strict" else "fraction of samples outside the band"
     lines = [f"# Regression report ({mode} comparison)", "",
@@ -61,52 +80,61 @@ def write_markdown(checks: list[CaseCheck], path: Path) -> list[Path]:
     lines += ["| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in rows(checks)]
     failed = [c for c in checks if not c.passed]
     lines += ["", f"{len(checks) - len(failed)} of {len(checks)} cases pass."]
-    written = [path]
     plot_dir = path.parent / f"{path.stem}_plots"
+    plots: dict[str, Writer] = {}
     for check in failed:
         for s in check.comparison.failures:
-            png = _plot(check, s, plot_dir)
-            if png is not None:
+            draw = _plot(check, s)
+            if draw is not None:
+                name = f"{check.case.name}_{s.signal}.png"
+                plots[name] = draw
                 lines += ["", f"## {check.case.name}: {s.signal}", "", s.describe(), "",
-                          f"![{check.case.name} {s.signal}]({png.relative_to(path.parent)})"]
-                written.append(png)
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return written
+                          f"![{check.case.name} {s.signal}]({plot_dir.name}/{name})"]
+    text = "\n".join(lines) + "\n"
+    with locked(path.parent):
+        remove_leftovers(path.parent, [path.name, plot_dir.name])
+        replace_folder(plot_dir, plots)
+        replace_files({path: lambda tmp: tmp.write_text(text, encoding="utf-8")})
+    return [path, *(plot_dir / name for name in plots)]
 
 
-def _plot(check: CaseCheck, s: SignalCheck, folder: Path) -> Path | None:
-    """Reference and result over time, and the error against its tolerance."""
+def _plot(check: CaseCheck, s: SignalCheck) -> Writer | None:
+    """A writer of the PNG of reference and result over time, and the error against its
+    tolerance (None when a column is missing: nothing to draw)."""
     result, reference = check.result, check.reference.data
     if s.signal not in result.dtype.names or s.signal not in reference.dtype.names:
-        return None  # a missing column has nothing to draw
-    import matplotlib
+        return None
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    def write(png: Path) -> None:
+        import matplotlib
 
-    j, matched = align(result["time"], reference["time"])
-    t = reference["time"][matched]
-    ref = reference[s.signal][matched]
-    res = result[s.signal][j[matched]]
-    fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(8, 5.5))
-    top.plot(reference["time"], reference[s.signal], "k-", lw=1.5, label="reference")
-    top.plot(result["time"], result[s.signal], "C1--", lw=1, label="result")
-    top.set_ylabel(s.signal)
-    top.legend()
-    top.set_title(f"{check.case.name}: {s.signal}")
-    error = np.abs(res - ref)
-    bottom.semilogy(t, np.where(error > 0, error, np.nan), "C3-", lw=1, label="|error|")
-    tol = check.case.tolerances.get(s.signal)
-    if tol is not None:
-        allowed = tol.allowed(ref)
-        bottom.semilogy(t, allowed, "k:", lw=1, label="tolerance")
-        bottom.set_ylim(bottom=0.01 * allowed.min())  # exact samples (error 0) are not drawn
-    bottom.set_xlabel("time [s]")
-    bottom.set_ylabel("|result − reference|")
-    bottom.legend()
-    folder.mkdir(parents=True, exist_ok=True)
-    png = folder / f"{check.case.name}_{s.signal}.png"
-    fig.tight_layout()
-    fig.savefig(png, dpi=100)
-    plt.close(fig)
-    return png
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        j, matched = align(result["time"], reference["time"])
+        t = reference["time"][matched]
+        ref = reference[s.signal][matched]
+        res = result[s.signal][j[matched]]
+        fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(8, 5.5))
+        try:
+            top.plot(reference["time"], reference[s.signal], "k-", lw=1.5, label="reference")
+            top.plot(result["time"], result[s.signal], "C1--", lw=1, label="result")
+            top.set_ylabel(s.signal)
+            top.legend()
+            top.set_title(f"{check.case.name}: {s.signal}")
+            error = np.abs(res - ref)
+            bottom.semilogy(t, np.where(error > 0, error, np.nan), "C3-", lw=1, label="|error|")
+            tol = check.case.tolerances.get(s.signal)
+            if tol is not None and len(ref):
+                allowed = tol.allowed(ref)
+                bottom.semilogy(t, allowed, "k:", lw=1, label="tolerance")
+                bottom.set_ylim(bottom=0.01 * allowed.min())  # exact samples (error 0) not drawn
+            bottom.set_xlabel("time [s]")
+            bottom.set_ylabel("|result − reference|")
+            bottom.legend()
+            fig.tight_layout()
+            fig.savefig(png, format="png", dpi=100)
+        finally:
+            plt.close(fig)
+
+    return write

@@ -1,6 +1,10 @@
 """A malformed reference is reported with its file and line, never as a traceback."""
 
+import os
 import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -101,3 +105,37 @@ def test_a_bad_reference_is_an_error_the_cli_prints_as_one_line(folder):
     with pytest.raises(CosimError) as info:
         read_reference(folder, CASE)
     assert len(str(info.value).splitlines()) == 1
+
+
+@pytest.mark.parametrize("name,raw,expected", [
+    (f"{CASE}_ref.csv", '"time","G"\n0.0,1.0\n'.encode("utf-16"),
+     r"saved as UTF-16 \(it starts with the bytes FF FE\); a reference is plain UTF-8 text"),
+    (f"{CASE}_ref.csv", b"\xef\xbb\xbf" + b'"time","G"\n0.0,1.0\n',
+     r"saved as UTF-8 with a byte-order mark \(it starts with the bytes EF BB BF\)"),
+    (f"{CASE}_ref.opt", b"StartTime, 0.0\nStopTime, 0.4\xb5\n",
+     r"_ref\.opt:2: byte 0xb5 is not UTF-8 text"),
+    (f"{CASE}_in.csv", b"\xff\xfe", r"_in\.csv: saved as UTF-16"),
+])
+def test_another_encoding_is_an_error_naming_the_file(folder, name, raw, expected):
+    (folder / name).write_bytes(raw)
+    with pytest.raises(BadReference, match=expected):
+        read_reference(folder, CASE)
+
+
+def test_a_folder_in_place_of_a_file_is_named(folder):
+    (folder / f"{CASE}_ref.csv").unlink()
+    (folder / f"{CASE}_ref.csv").mkdir()
+    with pytest.raises(BadReference, match=rf"{CASE}_ref\.csv: not a file"):
+        read_reference(folder, CASE)
+
+
+def test_a_utf16_reference_is_one_line_from_the_cli(fmus, folder):
+    worktree = Path(__file__).resolve().parents[3]
+    path = folder / f"{CASE}_ref.csv"
+    path.write_bytes(b"\xff\xfe" + path.read_text().encode("utf-16-le"))
+    p = subprocess.run([sys.executable, "-m", "cosim", "regress", "--reference",
+                        str(folder.parent), "--case", CASE], capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": str(worktree)}, timeout=300)
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    (line,) = p.stderr.strip().splitlines()
+    assert f"{path}: saved as UTF-16 (it starts with the bytes FF FE)" in line
