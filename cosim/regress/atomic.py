@@ -15,6 +15,7 @@ so that it cannot delete the temporaries of a writer still running.
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import os
 import shutil
@@ -33,18 +34,21 @@ class CannotWrite(CosimError):
 
 
 def _describe(e: OSError) -> str:
-    return e.strerror or str(e)
-
-
-def temporary_name(path: Path) -> Path:
-    """A fresh temporary path beside `path`, in the pattern `leftovers` recognises."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    return Path(tmp)
+    """The system's reason, and what to do about the usual ones."""
+    hint = {errno.ENOSPC: " (free some space, then retry)",
+            errno.EDQUOT: " (free some space within your quota, then retry)",
+            errno.EFBIG: " (raise the file-size limit, `ulimit -f`, then retry)"}
+    return (e.strerror or str(e)) + hint.get(e.errno, "")
 
 
 def _write_temporary(path: Path, write: Writer) -> Path:
-    tmp = temporary_name(path)
+    """`write` into a fresh `.<name>.<random>.tmp` beside `path`, flushed to disk."""
+    try:
+        fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as e:
+        raise CannotWrite(f"cannot write {path}: {_describe(e)}") from e
+    os.close(fd)
+    tmp = Path(name)
     try:
         os.chmod(tmp, 0o644)  # mkstemp makes it private; references and reports are shared
         write(tmp)
@@ -53,8 +57,7 @@ def _write_temporary(path: Path, write: Writer) -> Path:
     except OSError as e:
         tmp.unlink(missing_ok=True)
         raise CannotWrite(f"cannot write {path}: {_describe(e)}; the previous {path.name} is "
-                          "kept unchanged (free some space or raise the file-size limit, "
-                          "then retry)") from e
+                          "kept unchanged") from e
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
@@ -114,8 +117,7 @@ def replace_folder(folder: Path, files: Mapping[str, Writer]) -> None:
             os.rename(old, folder)  # put the old plots back rather than lose them
         if isinstance(e, OSError):
             raise CannotWrite(f"cannot write {failed}: {_describe(e)}; the previous "
-                              f"{folder.name} is kept (free some space or raise the file-size "
-                              "limit, then retry)") from e
+                              f"{folder.name} is kept") from e
         raise
     shutil.rmtree(new, ignore_errors=True)
     if moved:
@@ -123,7 +125,8 @@ def replace_folder(folder: Path, files: Mapping[str, Writer]) -> None:
 
 
 def leftovers(folder: Path, names: Iterable[str]) -> list[Path]:
-    """Temporaries that writers of these names left in `folder` when they were killed."""
+    """Temporaries (`.<name>.*.tmp`) that writers of these names left in `folder` when they
+    were killed."""
     if not folder.is_dir():
         return []
     return sorted(p for name in names for p in folder.glob(f".{name}.*.tmp"))
@@ -149,7 +152,10 @@ def locked(folder: Path) -> Iterator[None]:
     except OSError as e:
         raise CannotWrite(f"cannot open folder {folder}: {_describe(e)}") from e
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except OSError as e:  # a file system without locks (some network mounts)
+            raise CannotWrite(f"cannot lock folder {folder}: {_describe(e)}") from e
         yield
     finally:
         os.close(fd)  # closing releases the lock

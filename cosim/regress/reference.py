@@ -181,6 +181,8 @@ def write_reference(folder: Path, case: str, data: np.ndarray, options: dict[str
     the old reference whole. Temporaries left by a killed update are deleted first, under a
     lock on the folder that a concurrent update waits for.
     """
+    if folder.exists() and not folder.is_dir():
+        raise CannotWrite(f"{folder} is not a folder: remove it, then rerun --update")
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as e:

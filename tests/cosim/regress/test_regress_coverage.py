@@ -135,3 +135,19 @@ def test_the_cli_fails_a_truncated_reference(fmus, reference_dir, tmp_path, mode
     assert "Traceback" not in p.stderr
     assert "FAIL: the reference ends at t = 0.02 s, the run at 5 s (truncated)" in p.stdout
     assert "0 of 1 cases pass; failing: dobc-track-cs-fmi2" in p.stdout
+
+
+def test_update_says_an_edited_or_unreadable_old_reference_changed(reference_dir, tmp_path):
+    case = CASES["lqr-load-cs-fmi2"]
+    folder = tmp_path / case.name
+    shutil.copytree(reference_dir / case.name, folder)
+    opt = folder / f"{case.name}_ref.opt"
+    opt.write_text(opt.read_text().replace("RelTol, 1e-10", "RelTol, 1e-08"))
+    u = update_case(case, tmp_path)  # the series is bit for bit the same: not "unchanged"
+    assert (u.status, u.detail) == ("changed", "options changed: RelTol 1e-08 → 1e-10")
+    csv = folder / f"{case.name}_ref.csv"
+    csv.write_bytes(csv.read_text().encode("utf-16"))
+    u = update_case(case, tmp_path)  # there was a reference, if unreadable: not "new"
+    assert u.status == "changed"
+    assert u.detail.startswith("251 rows replace an unreadable reference: ")
+    assert "saved as UTF-16" in u.detail

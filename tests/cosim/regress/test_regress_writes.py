@@ -52,7 +52,7 @@ def test_update_under_a_file_size_limit_keeps_the_old_reference(fmus, refs):
     p = regress_cli("--reference", str(refs), "--case", CASE, "--update", preexec_fn=small_files)
     assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
     (line,) = p.stderr.strip().splitlines()
-    assert f"cannot write {folder / (CASE + '_ref.csv')}: File too large" in line
+    assert f"cannot write {folder / (CASE + '_ref.csv')}: File too large (raise the" in line
     assert f"the previous {CASE}_ref.csv is kept unchanged" in line
     assert contents(folder) == before  # every file as it was, the ReadMe included; no .tmp
 
@@ -90,8 +90,9 @@ def test_a_failed_write_replaces_nothing_of_the_set(tmp_path):
         tmp.write_text("partial")
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp))
 
-    with pytest.raises(CannotWrite, match=rf"cannot write {b}: No space left on device; the "
-                                          r"previous b\.opt is kept unchanged"):
+    with pytest.raises(CannotWrite, match=rf"cannot write {b}: No space left on device \(free "
+                                          r"some space, then retry\); the previous b\.opt is "
+                                          "kept unchanged"):
         replace_files({a: lambda tmp: tmp.write_text("new a"), b: disk_full})
     assert (a.read_text(), b.read_text()) == ("old a", "old b")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv", "b.opt"]  # no temporaries
@@ -149,8 +150,9 @@ def test_a_report_that_cannot_be_written_keeps_the_previous_one(failing_check, t
     soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
     resource.setrlimit(resource.RLIMIT_FSIZE, (1000, hard))  # no PNG fits in 1000 bytes
     try:
-        with pytest.raises(CannotWrite, match=rf"cannot write {png}: File too large; the "
-                                              "previous r_plots is kept"):
+        with pytest.raises(CannotWrite, match=rf"cannot write {png}: File too large \(raise the "
+                                              r"file-size limit, `ulimit -f`, then retry\); "
+                                              "the previous r_plots is kept"):
             write_markdown([failing_check], report)
     finally:
         resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
