@@ -8,6 +8,7 @@
 
 #define N_STATES 3 /* I, Z_dot, G: the order of x = [i, z_dot, gap] in MODEL.md */
 #define N_EVENT_INDICATORS 0
+#define HAS_EVENTS 0 /* no discrete states: no state or time events */
 
 typedef enum {
     vr_time = 0, /* the independent variable, held by the instance */

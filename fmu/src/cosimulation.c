@@ -19,6 +19,22 @@ static const double e[7] = {71.0 / 57600,   0,           -71.0 / 16695, 71.0 / 1
 
 #define MAX_STEPS 1000000
 
+#if N_EVENT_INDICATORS > 0
+/* The quartic dense output of the Dormand-Prince pair (Shampine 1986, as in scipy's RK45):
+ * x(t + θh) = x(t) + h Σ_j θ^(j+1) Σ_s P[s][j] k_s, exact at θ = 0 and, up to rounding, at 1. */
+static const double P[7][4] = {
+    {1, -8048581381.0 / 2820520608, 8663915743.0 / 2820520608, -12715105075.0 / 11282082432},
+    {0, 0, 0, 0},
+    {0, 131558114200.0 / 32700410799, -68118460800.0 / 10900136933,
+     87487479700.0 / 32700410799},
+    {0, -1754552775.0 / 470086768, 14199869525.0 / 1410260304, -10690763975.0 / 1880347072},
+    {0, 127303824393.0 / 49829197408, -318862633887.0 / 49829197408,
+     701980252875.0 / 199316789632},
+    {0, -282668133.0 / 205662961, 2019193451.0 / 616988883, -1453857185.0 / 822651844},
+    {0, 40617522.0 / 29380423, -110615467.0 / 29380423, 69997945.0 / 29380423},
+};
+#endif
+
 /* The derivatives at state x and time t, or Error if the model rejects that state. */
 static Status derivatives(ModelInstance *instance, double t, const double x[], double dx[]) {
     instance->time = t;
@@ -52,6 +68,100 @@ static double attempt(ModelInstance *instance, double t, const double x[], doubl
     return sqrt(norm / N_STATES);
 }
 
+#if N_EVENT_INDICATORS > 0
+static void interpolate(const double x[], double k[7][N_STATES], double h, double theta,
+                        double out[]) {
+    for (int i = 0; i < N_STATES; i++) {
+        double sum = 0, power = theta;
+        for (int j = 0; j < 4; j++) {
+            double q = 0;
+            for (int s = 0; s < 7; s++) q += P[s][j] * k[s][i];
+            sum += q * power;
+            power *= theta;
+        }
+        out[i] = x[i] + h * sum;
+    }
+}
+
+/* An event: the indicator leaves its domain, z > 0 or z <= 0. Leaving z = 0 itself is none (as in
+ * CVODE): an indicator that a mode change leaves at exactly zero starts from there. */
+static bool crosses(double z0, double z1) { return z0 > 0 ? z1 <= 0 : z0 < 0 && z1 > 0; }
+
+/* The indicators along the dense output of the step from (t, x) over h, at θ. */
+static Status indicatorsAt(ModelInstance *instance, double t, const double x[],
+                           double k[7][N_STATES], double h, double theta, double xt[],
+                           double z[]) {
+    interpolate(x, k, h, theta, xt);
+    instance->time = t + theta * h;
+    setContinuousStates(instance, xt);
+    Status status = calculateValues(instance);
+    if (status > Warning) return status;
+    getEventIndicators(instance, z);
+    return OK;
+}
+
+/* The earliest θ in (0, 1] at which an indicator leaves the domain it had at the step's start,
+ * located on the dense output by the Illinois method to EVENT_TIME_TOLERANCE: the first point
+ * of the bracket past the crossing, so that the event update sees the indicator's new domain. */
+static Status locateEvent(ModelInstance *instance, double t, const double x[],
+                          double k[7][N_STATES], double h, const double z0[], const double z1[],
+                          double *thetaEvent) {
+    const double tol = EVENT_TIME_TOLERANCE(t) / h;
+    double xt[N_STATES], z[N_EVENT_INDICATORS];
+    *thetaEvent = 2;
+    for (int i = 0; i < N_EVENT_INDICATORS; i++) {
+        if (!crosses(z0[i], z1[i])) continue;
+        double lo = 0, hi = 1, zLo = z0[i], zHi = z1[i];
+        int kept = 0; /* the end kept by the last few iterations: +1 lo, -1 hi */
+        while (hi - lo > tol) {
+            double theta = hi - zHi * (hi - lo) / (zHi - zLo);
+            if (!(theta > lo && theta < hi)) theta = 0.5 * (lo + hi);
+            Status status = indicatorsAt(instance, t, x, k, h, theta, xt, z);
+            if (status > Warning) return status;
+            if (crosses(z0[i], z[i])) {
+                hi = theta;
+                zHi = z[i];
+                if (kept == 1) zLo *= 0.5; /* Illinois: the same end kept twice is halved */
+                kept = 1;
+            } else {
+                lo = theta;
+                zLo = z[i];
+                if (kept == -1) zHi *= 0.5;
+                kept = -1;
+            }
+        }
+        if (hi < *thetaEvent) *thetaEvent = hi;
+    }
+    return OK;
+}
+#endif
+
+#if HAS_EVENTS
+/* The event iteration at (t, x); then the values it leaves, which start the next step: the
+ * states (reset or not), their derivatives and the indicators. */
+static Status handleEvent(ModelInstance *instance, double t, double x[], double k0[],
+                          double z[]) {
+    instance->time = t;
+    setContinuousStates(instance, x);
+    instance->isDirty = true;
+    Status status = eventIteration(instance);
+    if (status > Warning) return status;
+    getContinuousStates(instance, x);
+    getDerivatives(instance, k0);
+#if N_EVENT_INDICATORS > 0
+    getEventIndicators(instance, z);
+#else
+    (void)z;
+#endif
+    return OK;
+}
+
+static bool timeEventDue(const ModelInstance *instance, double t) {
+    return instance->nextEventTimeDefined
+           && instance->nextEventTime <= t + EVENT_TIME_TOLERANCE(t);
+}
+#endif
+
 Status doStep(ModelInstance *instance, double H) {
     const double tEnd = instance->time + H;
     double t = instance->time, x[N_STATES], xNew[N_STATES], k[7][N_STATES], nominals[N_STATES];
@@ -61,23 +171,64 @@ Status doStep(ModelInstance *instance, double H) {
         logError(instance, "%s", instance->problem);
         return finish(instance, Error);
     }
+#if N_EVENT_INDICATORS > 0
+    double z0[N_EVENT_INDICATORS], z1[N_EVENT_INDICATORS];
+    getEventIndicators(instance, z0);
+#elif HAS_EVENTS
+    double *z0 = NULL; /* time events only: no indicators to carry across them */
+#endif
     double h = instance->stepSize > 0 ? instance->stepSize : H;
     char stageProblem[sizeof(instance->problem)] = "";
 
     for (int n = 0; t < tEnd; n++) {
-        /* Stretch the last step by up to 1 % rather than leave a sliver before tEnd. */
-        const bool last = t + 1.01 * h >= tEnd;
-        const double hs = last ? tEnd - t : h;
+        double tStop = tEnd;
+#if HAS_EVENTS
+        /* Land on a time event inside the step; one within the tolerance of tEnd is taken at
+         * tEnd, leaving no sliver of a step on either side of it. */
+        if (instance->nextEventTimeDefined
+            && instance->nextEventTime < tEnd - EVENT_TIME_TOLERANCE(tEnd)) {
+            tStop = instance->nextEventTime;
+        }
+#endif
+        /* Stretch the last step by up to 1 % rather than leave a sliver before tStop. */
+        const bool last = t + 1.01 * h >= tStop;
+        const double hs = last ? tStop - t : h;
         const double err = attempt(instance, t, x, hs, k, xNew, nominals);
         if (!isfinite(err)) memcpy(stageProblem, instance->problem, sizeof(stageProblem));
         if (err <= 1) {
             const double factor = err > 0 ? fmin(5, 0.9 * pow(err, -0.2)) : 5;
             /* a shortened last step says nothing against the step size used before it */
             if (!(last && hs < h && factor >= 1)) h = hs * factor;
-            t = last ? tEnd : t + hs;
+            const double t0 = t;
+            t = last ? tStop : t + hs;
+#if N_EVENT_INDICATORS > 0
+            getEventIndicators(instance, z1); /* the last stage left the values at (t, xNew) */
+            double theta = 2;
+            if (locateEvent(instance, t0, x, k, hs, z0, z1, &theta) > Warning) {
+                logError(instance, "%s", instance->problem);
+                return finish(instance, Error);
+            }
+            const bool stateEvent = theta <= 1;
+            if (theta < 1) { /* the step ends at the state event inside it */
+                interpolate(x, k, hs, theta, xNew);
+                t = t0 + theta * hs;
+            }
+            memcpy(z0, z1, sizeof(z0));
+#else
+            (void)t0;
+            const bool stateEvent = false;
+#endif
             memcpy(x, xNew, sizeof(x));
             memcpy(k[0], k[6], sizeof(k[0])); /* first same as last */
             stageProblem[0] = '\0';
+#if HAS_EVENTS
+            if ((stateEvent || timeEventDue(instance, t))
+                && handleEvent(instance, t, x, k[0], z0) > Warning) {
+                return finish(instance, Error);
+            }
+#else
+            (void)stateEvent;
+#endif
         } else {
             h = hs * (isfinite(err) ? fmax(0.2, 0.9 * pow(err, -0.2)) : 0.25);
         }

@@ -239,23 +239,32 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
 fmi2Status fmi2EnterEventMode(fmi2Component c) {
     BEGIN_FOR("fmi2EnterEventMode", EventMode | ContinuousTimeMode, ModelExchange);
     instance->state = EventMode;
+    instance->eventIterationPending = HAS_EVENTS;
     return fmi2OK;
 }
 
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo) {
     BEGIN_FOR("fmi2NewDiscreteStates", EventMode, ModelExchange);
-    /* no discrete states, no time events, no state events */
-    eventInfo->newDiscreteStatesNeeded = fmi2False;
-    eventInfo->terminateSimulation = fmi2False;
-    eventInfo->nominalsOfContinuousStatesChanged = fmi2False;
-    eventInfo->valuesOfContinuousStatesChanged = fmi2False;
-    eventInfo->nextEventTimeDefined = fmi2False;
-    eventInfo->nextEventTime = 0;
-    return fmi2OK;
+    Status status = updateDiscreteStates(instance);
+    if (status > Warning) return (fmi2Status)status;
+    eventInfo->newDiscreteStatesNeeded = instance->newDiscreteStatesNeeded;
+    eventInfo->terminateSimulation = instance->terminateSimulation;
+    eventInfo->nominalsOfContinuousStatesChanged = fmi2False; /* nominals are parameters */
+    eventInfo->valuesOfContinuousStatesChanged = instance->valuesOfContinuousStatesChanged;
+    eventInfo->nextEventTimeDefined = instance->nextEventTimeDefined;
+    eventInfo->nextEventTime = instance->nextEventTimeDefined ? instance->nextEventTime : 0;
+    return (fmi2Status)status;
 }
 
 fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
     BEGIN_FOR("fmi2EnterContinuousTimeMode", EventMode, ModelExchange);
+    if (instance->eventIterationPending) {
+        /* FMI 2.0.4, 3.2.3: Continuous-Time Mode only after the event iteration has converged;
+         * skipping it would integrate on with the discrete states of before the event */
+        logError(instance, "fmi2EnterContinuousTimeMode: the event iteration has not converged: "
+                 "call fmi2NewDiscreteStates until newDiscreteStatesNeeded = fmi2False first");
+        return (fmi2Status)finish(instance, Error);
+    }
     instance->state = ContinuousTimeMode;
     return fmi2OK;
 }
@@ -302,16 +311,10 @@ fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx
     return fmi2OK;
 }
 
-fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real z[], size_t ni) {
     BEGIN_FOR("fmi2GetEventIndicators", EventMode | ContinuousTimeMode | Terminated | ModelError,
               ModelExchange);
-    (void)eventIndicators;
-    if (ni != N_EVENT_INDICATORS) {
-        logError(instance, "fmi2GetEventIndicators: ni = %zu, expected %d", ni,
-                 N_EVENT_INDICATORS);
-        return (fmi2Status)finish(instance, Error);
-    }
-    return fmi2OK;
+    return (fmi2Status)eventIndicators(instance, "fmi2GetEventIndicators", z, ni);
 }
 
 fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {

@@ -111,7 +111,8 @@ fmi3Instance fmi3InstantiateCoSimulation(
     fmi3Boolean earlyReturnAllowed, const fmi3ValueReference requiredIntermediateVariables[],
     size_t nRequiredIntermediateVariables, fmi3InstanceEnvironment instanceEnvironment,
     fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback intermediateUpdate) {
-    /* no events and no early return: these requests change nothing (hasEventMode = false) */
+    /* hasEventMode = false: the FMU handles its events inside fmi3DoStep, and never returns
+     * early, so these requests change nothing */
     (void)resourcePath;
     (void)visible;
     (void)eventModeUsed;
@@ -169,6 +170,7 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
 fmi3Status fmi3EnterEventMode(fmi3Instance c) {
     BEGIN_FOR("fmi3EnterEventMode", EventMode | ContinuousTimeMode, ModelExchange);
     instance->state = EventMode;
+    instance->eventIterationPending = HAS_EVENTS;
     return fmi3OK;
 }
 
@@ -449,19 +451,29 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *discreteStatesN
                                     fmi3Boolean *nextEventTimeDefined,
                                     fmi3Float64 *nextEventTime) {
     BEGIN_FOR("fmi3UpdateDiscreteStates", EventMode, ModelExchange);
-    *discreteStatesNeedUpdate = fmi3False;
-    *terminateSimulation = fmi3False;
-    *nominalsOfContinuousStatesChanged = fmi3False;
-    *valuesOfContinuousStatesChanged = fmi3False;
-    *nextEventTimeDefined = fmi3False;
-    *nextEventTime = 0;
-    return fmi3OK;
+    Status status = updateDiscreteStates(instance);
+    if (status > Warning) return (fmi3Status)status;
+    *discreteStatesNeedUpdate = instance->newDiscreteStatesNeeded;
+    *terminateSimulation = instance->terminateSimulation;
+    *nominalsOfContinuousStatesChanged = fmi3False; /* nominals are parameters */
+    *valuesOfContinuousStatesChanged = instance->valuesOfContinuousStatesChanged;
+    *nextEventTimeDefined = instance->nextEventTimeDefined;
+    *nextEventTime = instance->nextEventTimeDefined ? instance->nextEventTime : 0;
+    return (fmi3Status)status;
 }
 
 /* ---- Model Exchange ---- */
 
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance c) {
     BEGIN_FOR("fmi3EnterContinuousTimeMode", EventMode, ModelExchange);
+    if (instance->eventIterationPending) {
+        /* FMI 3.0, 3.2.5: Continuous-Time Mode only after the event iteration has converged;
+         * skipping it would integrate on with the discrete states of before the event */
+        logError(instance, "fmi3EnterContinuousTimeMode: the event iteration has not converged: "
+                 "call fmi3UpdateDiscreteStates until discreteStatesNeedUpdate = fmi3False "
+                 "first");
+        return (fmi3Status)finish(instance, Error);
+    }
     instance->state = ContinuousTimeMode;
     return fmi3OK;
 }
@@ -513,13 +525,11 @@ fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance c, fmi3Float64 derivat
     return fmi3OK;
 }
 
-fmi3Status fmi3GetEventIndicators(fmi3Instance c, fmi3Float64 eventIndicators[], size_t ni) {
+fmi3Status fmi3GetEventIndicators(fmi3Instance c, fmi3Float64 z[], size_t ni) {
     BEGIN_FOR("fmi3GetEventIndicators",
               InitializationMode | EventMode | ContinuousTimeMode | Terminated | ModelError,
               ModelExchange);
-    (void)eventIndicators;
-    return rightSize(instance, "fmi3GetEventIndicators", ni, N_EVENT_INDICATORS) ? fmi3OK
-                                                                                 : fmi3Error;
+    return (fmi3Status)eventIndicators(instance, "fmi3GetEventIndicators", z, ni);
 }
 
 fmi3Status fmi3GetContinuousStates(fmi3Instance c, fmi3Float64 x[], size_t nx) {

@@ -104,6 +104,10 @@ void reset(ModelInstance *instance) {
     instance->time = 0;
     instance->stepSize = 0;
     instance->problem[0] = '\0';
+    instance->newDiscreteStatesNeeded = instance->terminateSimulation = false;
+    instance->valuesOfContinuousStatesChanged = instance->nextEventTimeDefined = false;
+    instance->nextEventTime = 0;
+    instance->eventIterationPending = false;
     setStartValues(instance);
     instance->isDirty = true;
 }
@@ -131,6 +135,11 @@ Status exitInitializationMode(ModelInstance *instance) {
     instance->state = instance->type == ModelExchange ? EventMode : StepMode;
     logEvent(instance, "initialized: I = %g A, Z_dot = %g m/s, G = %g m", instance->data.I,
              instance->data.Z_dot, instance->data.G);
+    if (HAS_EVENTS && instance->type == ModelExchange) {
+        instance->eventIterationPending = true; /* the importer runs the initial event iteration */
+    } else if (HAS_EVENTS) {
+        return eventIteration(instance); /* Co-Simulation: the FMU runs it itself */
+    }
     return OK;
 }
 
@@ -183,4 +192,54 @@ Status unknownValueReferences(ModelInstance *instance, const char *type, size_t 
     if (nvr == 0) return OK;
     logError(instance, "the model has no variables of type %s", type);
     return finish(instance, Error);
+}
+
+Status updateDiscreteStates(ModelInstance *instance) {
+    instance->newDiscreteStatesNeeded = instance->terminateSimulation = false;
+    instance->valuesOfContinuousStatesChanged = instance->nextEventTimeDefined = false;
+#if HAS_EVENTS
+    Status status = updateValues(instance);
+    if (status > Warning) return status;
+    eventUpdate(instance);
+    instance->isDirty = true; /* discrete states, and maybe continuous ones, have changed */
+#endif
+    instance->eventIterationPending = instance->newDiscreteStatesNeeded;
+    return OK;
+}
+
+/* A model whose discrete states still change after this many updates at one instant chatters. */
+#define MAX_EVENT_ITERATIONS 100
+
+Status eventIteration(ModelInstance *instance) {
+    for (int n = 0; n < MAX_EVENT_ITERATIONS; n++) {
+        Status status = updateDiscreteStates(instance);
+        if (status > Warning) return status;
+        if (instance->newDiscreteStatesNeeded) continue;
+        if (instance->nextEventTimeDefined
+            && instance->nextEventTime <= instance->time + EVENT_TIME_TOLERANCE(instance->time)) {
+            logError(instance, "t = %.9g s: the model announces its next time event at %.9g s, "
+                     "not after the event just handled", instance->time, instance->nextEventTime);
+            return finish(instance, Error);
+        }
+        return updateValues(instance);
+    }
+    logError(instance, "t = %.9g s: the event iteration did not converge in %d updates",
+             instance->time, MAX_EVENT_ITERATIONS);
+    return finish(instance, Error);
+}
+
+Status eventIndicators(ModelInstance *instance, const char *f, double z[], size_t nz) {
+    if (nz != N_EVENT_INDICATORS) {
+        logError(instance, "%s: %zu event indicators asked for, the model has %d", f, nz,
+                 N_EVENT_INDICATORS);
+        return finish(instance, Error);
+    }
+#if N_EVENT_INDICATORS > 0
+    Status status = updateValues(instance);
+    if (status > Warning) return status;
+    getEventIndicators(instance, z);
+#else
+    (void)z;
+#endif
+    return OK;
 }

@@ -4,10 +4,27 @@
 #ifndef INSTANCE_H
 #define INSTANCE_H
 
+#include <math.h>
 #include <stdbool.h>
 #include <stddef.h>
 
 #include "config.h"
+
+/* Capability switches of a model's config.h (the Reference FMUs' way):
+ *   N_STATES            number of continuous states
+ *   N_EVENT_INDICATORS  number of state-event indicators; > 0 needs getEventIndicators
+ *   HAS_EVENTS          1 if the model has discrete states changed at state or time events;
+ *                       needs eventUpdate */
+#ifndef HAS_EVENTS
+#error "config.h must define HAS_EVENTS (0: no events, 1: model.c implements eventUpdate)"
+#endif
+#if N_EVENT_INDICATORS > 0 && !HAS_EVENTS
+#error "event indicators need an event update: define HAS_EVENTS 1 in config.h"
+#endif
+
+/* Events are located, and time events taken as due, to this tolerance in time [s]: far below
+ * any time scale of the plant, and above the rounding of importers that add up step sizes. */
+#define EVENT_TIME_TOLERANCE(t) (1e-12 * fmax(1.0, fabs(t)))
 
 typedef enum { OK, Warning, Discard, Error, Fatal } Status;
 
@@ -42,6 +59,15 @@ typedef struct {
     ModelData data;
     double stepSize;     /* the co-simulation solver's step-size suggestion, kept across steps */
     char problem[256];   /* why the last calculateValues failed, with the time */
+    /* The outcome of the last event update (FMI 2 fmi2EventInfo, FMI 3 fmi3UpdateDiscreteStates):
+     * eventUpdate sets those that apply, after updateDiscreteStates cleared them all. */
+    bool newDiscreteStatesNeeded;
+    bool terminateSimulation;
+    bool valuesOfContinuousStatesChanged;
+    bool nextEventTimeDefined;
+    double nextEventTime;
+    /* Model Exchange: an event mode entered but its event iteration not yet converged. */
+    bool eventIterationPending;
 } ModelInstance;
 
 ModelInstance *createModelInstance(const char *instanceName, InterfaceType type, LogFunction log,
@@ -70,6 +96,16 @@ Status setFloat64s(ModelInstance *instance, const unsigned vr[], size_t nvr,
                    const double values[]);
 Status unknownValueReferences(ModelInstance *instance, const char *type, size_t nvr);
 
+/* One step of the event iteration: clear the flags above, then (HAS_EVENTS) let the model update
+ * its discrete states at the current time and states. */
+Status updateDiscreteStates(ModelInstance *instance);
+/* The whole event iteration, as an importer runs it for Model Exchange: updateDiscreteStates
+ * until the model needs no further one. The co-simulation solver's event handling. */
+Status eventIteration(ModelInstance *instance);
+/* The event indicators at the current time and states, for FMI function f (nz must be
+ * N_EVENT_INDICATORS). */
+Status eventIndicators(ModelInstance *instance, const char *f, double z[], size_t nz);
+
 /* Implemented by model.c: the physics. */
 void setStartValues(ModelInstance *instance);
 Status calculateValues(ModelInstance *instance);
@@ -79,5 +115,15 @@ void getContinuousStates(ModelInstance *instance, double x[]);
 void setContinuousStates(ModelInstance *instance, const double x[]);
 void getDerivatives(ModelInstance *instance, double dx[]);
 void getNominals(ModelInstance *instance, double nominals[]);
+#if HAS_EVENTS
+/* Update the discrete states at an event (values are current); set newDiscreteStatesNeeded if a
+ * discrete state changed, valuesOfContinuousStatesChanged if the states were reset, and
+ * nextEventTimeDefined / nextEventTime for the next time event. */
+void eventUpdate(ModelInstance *instance);
+#endif
+#if N_EVENT_INDICATORS > 0
+/* z[0 .. N_EVENT_INDICATORS-1]; an event occurs where one changes between z > 0 and z <= 0. */
+void getEventIndicators(ModelInstance *instance, double z[]);
+#endif
 
 #endif
