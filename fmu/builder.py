@@ -20,17 +20,19 @@ from pathlib import Path
 
 from fmu.source_fmu import (
     MODEL_DIR,
-    MODEL_IDENTIFIER,
     PACKAGE_DIR,
     SRC_DIR,
     FmuBuildError,
+    ModelSource,
+    plant_source,
     source_files,
     write_source_fmu,
 )
 
 BUILD_DIR = PACKAGE_DIR / "build"
 
-__all__ = ["BUILD_DIR", "FmuBuildError", "FmuPaths", "build_fmus", "ensure_fmus"]
+__all__ = ["BUILD_DIR", "MODEL_DIR", "FmuBuildError", "FmuPaths", "ModelSource", "build_fmus",
+           "ensure_fmus"]
 
 
 @dataclass(frozen=True)
@@ -75,7 +77,7 @@ def _check_tools() -> None:
                             "apt-get install gcc, to build the FMUs")
 
 
-def _compile(unzipdir: Path, build_dir: Path, all_warnings: bool,
+def _compile(model: ModelSource, unzipdir: Path, build_dir: Path, all_warnings: bool,
              warnings_as_errors: bool) -> None:
     from fmpy.build import build_platform_binary
 
@@ -92,29 +94,36 @@ def _compile(unzipdir: Path, build_dir: Path, all_warnings: bool,
     except (subprocess.CalledProcessError, OSError) as e:
         tail = "\n".join(log.read_text(errors="replace").splitlines()[-40:])
         raise FmuBuildError(
-            f"compiling the {MODEL_IDENTIFIER} FMU in {unzipdir} failed ({e}); check that "
+            f"compiling the {model.identifier} FMU in {unzipdir} failed ({e}); check that "
             f"cmake and a C compiler (e.g. gcc) are installed and the C sources in "
-            f"{MODEL_DIR} and {SRC_DIR} compile. Last lines of the build output:\n{tail}"
+            f"{model.model_dir} and {SRC_DIR} compile. Last lines of the build output:\n{tail}"
         ) from None
 
 
+def _paths(model: ModelSource, out_dir: Path) -> FmuPaths:
+    return FmuPaths(out_dir / f"{model.identifier}.fmu", out_dir / f"{model.identifier}_fmi3.fmu")
+
+
 def build_fmus(out_dir: Path | None = None, *, all_warnings: bool = False,
-               warnings_as_errors: bool = False) -> FmuPaths:
-    """Build `MaglevSuspension.fmu` (FMI 2.0) and `MaglevSuspension_fmi3.fmu` (FMI 3.0) in
-    `out_dir` (default `fmu/build/`). Raises FmuBuildError if the tools or the build fail."""
+               warnings_as_errors: bool = False, model: ModelSource | None = None
+               ) -> FmuPaths:
+    """Build `MaglevSuspension.fmu` (FMI 2.0) and `MaglevSuspension_fmi3.fmu` (FMI 3.0), or
+    those of another `model`, in `out_dir` (default `fmu/build/`). Raises FmuBuildError if the
+    tools or the build fail."""
     from fmpy.util import create_zip_archive
 
+    model = model or plant_source()
     out_dir = Path(out_dir) if out_dir is not None else BUILD_DIR
     out_dir.mkdir(parents=True, exist_ok=True)
     _check_tools()
-    paths = FmuPaths(out_dir / f"{MODEL_IDENTIFIER}.fmu", out_dir / f"{MODEL_IDENTIFIER}_fmi3.fmu")
+    paths = _paths(model, out_dir)
     with tempfile.TemporaryDirectory(prefix="maglev-fmu-") as tmp:
         for version in (2, 3):
             unzipdir = Path(tmp) / f"fmi{version}"
             build_dir = Path(tmp) / f"cmake{version}"
             build_dir.mkdir()
-            write_source_fmu(unzipdir, version)
-            _compile(unzipdir, build_dir, all_warnings, warnings_as_errors)
+            write_source_fmu(unzipdir, version, model)
+            _compile(model, unzipdir, build_dir, all_warnings, warnings_as_errors)
             target = paths.for_version(version)
             partial = target.with_suffix(".fmu.tmp")
             create_zip_archive(partial, unzipdir)
@@ -124,8 +133,7 @@ def build_fmus(out_dir: Path | None = None, *, all_warnings: bool = False,
 
 def ensure_fmus() -> FmuPaths:
     """The FMUs in `fmu/build/`, rebuilt only if missing or older than any source file."""
-    paths = FmuPaths(BUILD_DIR / f"{MODEL_IDENTIFIER}.fmu",
-                     BUILD_DIR / f"{MODEL_IDENTIFIER}_fmi3.fmu")
+    paths = _paths(plant_source(), BUILD_DIR)
     newest_source = max(p.stat().st_mtime for p in source_files())
     if all(p.is_file() and p.stat().st_mtime >= newest_source for p in (paths.fmi2, paths.fmi3)):
         return paths

@@ -1,6 +1,10 @@
 """The source-FMU layout of MaglevSuspension for FMI 2.0 or 3.0: model description (from the
 variable table), C sources, FMI headers copied from FMPy, start_values.h and, for FMI 3,
 buildDescription.xml. `fmu.builder` compiles it.
+
+A model is its folder (config.h, model.c) and its variable table, a `ModelSource`; the FMI
+plumbing in fmu/src is shared. `plant_source()` is the project's plant; a variant plant (the
+event plant of the tests, say) is another `ModelSource`.
 """
 
 from __future__ import annotations
@@ -9,6 +13,7 @@ import hashlib
 import re
 import shutil
 import uuid
+from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
@@ -41,17 +46,49 @@ class FmuBuildError(RuntimeError):
     """The FMUs could not be built; the message names what failed and the fix."""
 
 
-def _value_references() -> dict[str, int]:
-    """The value references declared in config.h, checked against the variable table."""
-    text = (MODEL_DIR / "config.h").read_text()
+@dataclass(frozen=True)
+class ModelSource:
+    """One model of the shared FMI plumbing: `model_dir` holds its config.h and model.c,
+    `variables` its interface. `event_indicators` names the variables whose values are the
+    event indicators, in the order of getEventIndicators (FMI 3 lists them by value reference,
+    FMI 2 only counts them). `build_inputs`: further files whose change must change the
+    instantiation token (the module that defines the table, say)."""
+
+    identifier: str
+    model_dir: Path
+    variables: tuple[Variable, ...]
+    description: str
+    event_indicators: tuple[str, ...] = ()
+    build_inputs: tuple[Path, ...] = ()
+
+
+def plant_source() -> ModelSource:
+    """The project's plant (read when called, so that a test may point MODEL_DIR elsewhere)."""
+    return ModelSource(MODEL_IDENTIFIER, MODEL_DIR, VARIABLES, DESCRIPTION)
+
+
+def _value_references(model: ModelSource) -> dict[str, int]:
+    """The value references declared in config.h, checked against the variable table, and its
+    N_EVENT_INDICATORS against the model's event indicators."""
+    config = model.model_dir / "config.h"
+    text = config.read_text()
     declared = {name: int(vr) for name, vr in re.findall(r"\bvr_(\w+)\s*=\s*(\d+)", text)}
-    by_c_name = {v.c_name: v.name for v in VARIABLES}
+    by_c_name = {v.c_name: v.name for v in model.variables}
     if set(declared) != set(by_c_name):
         raise FmuBuildError(
-            "fmu/model/config.h and the VARIABLES table of fmu/variables.py disagree: "
+            f"{config} and the variable table of {model.identifier} disagree: "
             f"only in config.h {sorted(set(declared) - set(by_c_name))}, only in the table "
             f"{sorted(set(by_c_name) - set(declared))}; give every variable a vr_<name> = <n>"
         )
+    count = re.search(r"#define\s+N_EVENT_INDICATORS\s+(\d+)", text)
+    unknown = sorted(set(model.event_indicators) - set(by_c_name.values()))
+    if unknown or not count or int(count.group(1)) != len(model.event_indicators):
+        raise FmuBuildError(
+            f"{config} defines N_EVENT_INDICATORS {count.group(1) if count else '(missing)'}, "
+            f"but {model.identifier} names {len(model.event_indicators)} event indicator "
+            f"variable(s) {list(model.event_indicators)}"
+            + (f", of which {unknown} are not in its table" if unknown else "")
+            + ": make them agree")
     return {by_c_name[c]: vr for c, vr in declared.items()}
 
 
@@ -69,11 +106,11 @@ def _unit_definitions(parent: ET.Element) -> None:
             ET.SubElement(unit, "DisplayUnit", name=display, factor=_num(factor))
 
 
-def _common_header(root: ET.Element, version: int) -> None:
+def _common_header(root: ET.Element, version: int, identifier: str) -> None:
     sources = C_SOURCES[version]
-    me = ET.SubElement(root, "ModelExchange", modelIdentifier=MODEL_IDENTIFIER,
+    me = ET.SubElement(root, "ModelExchange", modelIdentifier=identifier,
                        canNotUseMemoryManagementFunctions="true")
-    cs = ET.SubElement(root, "CoSimulation", modelIdentifier=MODEL_IDENTIFIER,
+    cs = ET.SubElement(root, "CoSimulation", modelIdentifier=identifier,
                        canHandleVariableCommunicationStepSize="true",
                        canNotUseMemoryManagementFunctions="true")
     if version == 3:
@@ -118,21 +155,23 @@ def _type_attributes(v: Variable, reference: dict[str, str]) -> dict[str, str]:
     return attributes
 
 
-def _model_description(version: int, token: str, vrs: dict[str, int]) -> ET.Element:
-    ordered = sorted(VARIABLES, key=lambda v: vrs[v.name])
-    common = {"modelName": MODEL_IDENTIFIER, "description": DESCRIPTION,
+def _model_description(model: ModelSource, version: int, token: str, vrs: dict[str, int]
+                       ) -> ET.Element:
+    table = model.variables
+    ordered = sorted(table, key=lambda v: vrs[v.name])
+    common = {"modelName": model.identifier, "description": model.description,
               "generationTool": "maglev-cosim (fmu/source_fmu.py)",
               "variableNamingConvention": "structured"}
     if version == 2:
         root = ET.Element("fmiModelDescription", fmiVersion="2.0", guid=token,
-                          numberOfEventIndicators="0", **common)
+                          numberOfEventIndicators=str(len(model.event_indicators)), **common)
         # FMI 2 refers to variables by their 1-based position in ModelVariables
         ref = {v.name: str(i + 1) for i, v in enumerate(ordered)}
     else:
         root = ET.Element("fmiModelDescription", fmiVersion="3.0", instantiationToken=token,
                           **common)
         ref = {v.name: str(vrs[v.name]) for v in ordered}
-    _common_header(root, version)
+    _common_header(root, version, model.identifier)
 
     variables = ET.SubElement(root, "ModelVariables")
     for v in ordered:
@@ -151,35 +190,39 @@ def _model_description(version: int, token: str, vrs: dict[str, int]) -> ET.Elem
                       {key: ref[v.name], "dependencies": " ".join(ref[d] for d in order)})
 
     structure = ET.SubElement(root, "ModelStructure")
+    by_name = {v.name: v for v in table}
     groups = [
         ("Outputs", "Output", [v for v in ordered if v.causality == "output"],
          runtime_dependencies),
         ("Derivatives", "ContinuousStateDerivative", [v for v in ordered if v.derivative_of],
          runtime_dependencies),
-        ("InitialUnknowns", "InitialUnknown", [v for v in ordered if is_initial_unknown(v)],
-         initial_dependencies),
+        ("InitialUnknowns", "InitialUnknown",
+         [v for v in ordered if is_initial_unknown(v, table)], initial_dependencies),
     ]
+    if version == 3:  # FMI 2 has no element for them: numberOfEventIndicators counts them
+        groups.append((None, "EventIndicator", [by_name[n] for n in model.event_indicators],
+                       runtime_dependencies))
     for fmi2_group, fmi3_tag, members, dependencies in groups:
         parent = ET.SubElement(structure, fmi2_group) if version == 2 else structure
         for v in members:
-            unknown(parent, "Unknown" if version == 2 else fmi3_tag, v, dependencies(v))
+            unknown(parent, "Unknown" if version == 2 else fmi3_tag, v, dependencies(v, table))
     return root
 
 
-def _build_description() -> ET.Element:
+def _build_description(identifier: str) -> ET.Element:
     root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
-    configuration = ET.SubElement(root, "BuildConfiguration", modelIdentifier=MODEL_IDENTIFIER)
+    configuration = ET.SubElement(root, "BuildConfiguration", modelIdentifier=identifier)
     files = ET.SubElement(configuration, "SourceFileSet", language="C99")
     for name in C_SOURCES[3]:
         ET.SubElement(files, "SourceFile", name=name)
     return root
 
 
-def _start_values_header(token: str) -> str:
-    lines = ["/* Generated by fmu/source_fmu.py from fmu.parameters.PAPER: do not edit. */",
+def _start_values_header(model: ModelSource, token: str) -> str:
+    lines = ["/* Generated by fmu/source_fmu.py from the variable table: do not edit. */",
              "#ifndef START_VALUES_H", "#define START_VALUES_H", "",
              f'#define INSTANTIATION_TOKEN "{token}"']
-    lines += [f"#define START_{v.c_name} {_num(v.start)}" for v in VARIABLES
+    lines += [f"#define START_{v.c_name} {_num(v.start)}" for v in model.variables
               if v.start is not None]
     return "\n".join(lines + ["", "#endif", ""])
 
@@ -189,37 +232,42 @@ def _write_xml(element: ET.Element, path: Path) -> None:
     ET.ElementTree(element).write(path, encoding="UTF-8", xml_declaration=True)
 
 
-def source_files() -> list[Path]:
+def source_files(model: ModelSource | None = None) -> list[Path]:
     """Every file the FMUs are built from: a newer one makes ensure_fmus rebuild them."""
-    return sorted([*MODEL_DIR.glob("*.[ch]"), *SRC_DIR.glob("*.[ch]"),
+    model = model or plant_source()
+    return sorted([*model.model_dir.glob("*.[ch]"), *SRC_DIR.glob("*.[ch]"),
                    *(PACKAGE_DIR / name for name in ("parameters.py", "variables.py",
-                                                     "source_fmu.py", "builder.py"))])
+                                                     "source_fmu.py", "builder.py")),
+                   *model.build_inputs])
 
 
-def _token(version: int) -> str:
+def _token(model: ModelSource, version: int) -> str:
     """A deterministic instantiation token: it changes whenever any input of the build does."""
     digest = hashlib.sha256(str(version).encode())
-    for path in source_files():
+    for path in source_files(model):
         digest.update(path.read_bytes())
-    digest.update(repr(VARIABLES).encode())
+    digest.update(repr(model.variables).encode())
+    digest.update(repr(model.event_indicators).encode())
     return "{" + str(uuid.UUID(bytes=digest.digest()[:16])) + "}"
 
 
-def write_source_fmu(unzipdir: Path, version: int) -> None:
-    """Write the source-FMU layout for FMI `version` (2 or 3) into `unzipdir`."""
+def write_source_fmu(unzipdir: Path, version: int, model: ModelSource | None = None) -> None:
+    """Write the source-FMU layout of `model` (default: the plant) for FMI `version` (2 or 3)
+    into `unzipdir`."""
     import fmpy
 
-    vrs = _value_references()
-    token = _token(version)
+    model = model or plant_source()
+    vrs = _value_references(model)
+    token = _token(model, version)
     sources = unzipdir / "sources"
     sources.mkdir(parents=True, exist_ok=True)
-    for path in [*MODEL_DIR.glob("*.[ch]"), *SRC_DIR.glob("*.[ch]")]:
+    for path in [*model.model_dir.glob("*.[ch]"), *SRC_DIR.glob("*.[ch]")]:
         if path.suffix == ".h" or path.name in C_SOURCES[version]:
             shutil.copy2(path, sources / path.name)
     c_code = Path(fmpy.__file__).parent / "c-code"
     for name in FMI_HEADERS[version]:
         shutil.copy2(c_code / name, sources / name)
-    (sources / "start_values.h").write_text(_start_values_header(token))
-    _write_xml(_model_description(version, token, vrs), unzipdir / "modelDescription.xml")
+    (sources / "start_values.h").write_text(_start_values_header(model, token))
+    _write_xml(_model_description(model, version, token, vrs), unzipdir / "modelDescription.xml")
     if version == 3:
-        _write_xml(_build_description(), sources / "buildDescription.xml")
+        _write_xml(_build_description(model.identifier), sources / "buildDescription.xml")

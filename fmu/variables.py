@@ -6,6 +6,7 @@ Start values of parameters come from `fmu.parameters.PAPER`, so Table I lives in
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass
 
@@ -111,37 +112,43 @@ LOG_CATEGORIES = {"logEvents": "initialization and mode changes",
                   "logStatusError": "errors: contact with the rail, non-finite values, misuse"}
 
 
-_BY_NAME = {v.name: v for v in VARIABLES}
-_STATES = {v.derivative_of for v in VARIABLES if v.derivative_of}
+@functools.cache
+def _index(variables: tuple[Variable, ...]) -> tuple[dict[str, Variable], frozenset[str]]:
+    """A variable table by name, and the names of its continuous states."""
+    return ({v.name: v for v in variables},
+            frozenset(v.derivative_of for v in variables if v.derivative_of))
 
 
-def runtime_dependencies(v: Variable) -> set[str]:
+def runtime_dependencies(v: Variable, variables: tuple[Variable, ...] = VARIABLES) -> set[str]:
     """The inputs and states an output or derivative depends on (FMI ModelStructure)."""
-    if v.name in _STATES:
+    by_name, states = _index(variables)
+    if v.name in states:
         return {v.name}
     found: set[str] = set()
     for d in v.depends_on:
-        dep = _BY_NAME[d]
-        if dep.causality == "input" or d in _STATES:
+        dep = by_name[d]
+        if dep.causality == "input" or d in states:
             found.add(d)
         elif dep.causality in ("output", "local"):
-            found |= runtime_dependencies(dep)
+            found |= runtime_dependencies(dep, variables)
     return found
 
 
-def initial_dependencies(v: Variable) -> set[str]:
+def initial_dependencies(v: Variable, variables: tuple[Variable, ...] = VARIABLES) -> set[str]:
     """The inputs and exact parameters an initial unknown depends on, through the states'
     start values (the equilibrium) and the calculated parameters."""
+    by_name, _ = _index(variables)
     found: set[str] = set()
     for d in v.depends_on:
-        dep = _BY_NAME[d]
+        dep = by_name[d]
         if dep.causality == "input" or dep.initial == "exact":
             found.add(d)
         else:
-            found |= initial_dependencies(dep)
+            found |= initial_dependencies(dep, variables)
     return found
 
 
-def is_initial_unknown(v: Variable) -> bool:
+def is_initial_unknown(v: Variable, variables: tuple[Variable, ...] = VARIABLES) -> bool:
+    _, states = _index(variables)
     return (v.causality in ("output", "calculatedParameter")
-            or (v.initial == "calculated" and (v.derivative_of or v.name in _STATES)))
+            or (v.initial == "calculated" and (v.derivative_of or v.name in states)))
