@@ -304,6 +304,27 @@ def test_me_landing_resets_the_states_and_switches_the_indicators(skids, tmp_pat
     plant.close()
 
 
+def test_me_landing_with_the_force_up_lifts_off_at_the_same_instant(skids, tmp_path):
+    """An inelastic impact while the coil already carries more than the weight: landing and
+    lift-off in one event iteration, and the magnet flies off from the skids."""
+    plant = _me(skids.fmi2, 2, tmp_path)
+    _update(plant)
+    plant.fmu.enterContinuousTimeMode()
+    x = np.array([20.0, 0.2, SKID_CLEARANCE_M - 1e-12])  # 20 A at G_skid: 16 times the weight
+    px = x.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+    plant.fmu.setContinuousStates(px, 3)
+    plant.fmu.enterEventMode()
+    assert _update(plant)[:4] == (True, False, False, True)  # landed: states reset
+    assert _update(plant)[:4] == (True, False, False, False)  # lifted off
+    assert _update(plant)[:4] == (False, False, False, False)  # flying away: no new landing
+    assert plant.get("contact", "G", "Z_dot", "z_land") == [0.0, SKID_CLEARANCE_M, 0.0, 0.0]
+    plant.fmu.enterContinuousTimeMode()
+    dx = np.zeros(3)
+    plant.fmu.getDerivatives(dx.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), 3)
+    assert dx[1] < 0 and dx[2] == 0.0  # accelerating away from the skids (Z_ddot = g - F/M)
+    plant.close()
+
+
 @pytest.mark.parametrize("name,value,expected", [
     ("G_skid", PAPER.Go, "skid clearance G_skid = 0.015 m must lie between 0 and the nominal"),
     ("G_skid", float("nan"), "skid clearance G_skid = nan m"),
@@ -400,6 +421,10 @@ def test_closed_loop_me_matches_cs(skids, heavy_load_cs):
                     plant_parameters=HEAVY_LOAD)
     cs = heavy_load_cs[2]
     assert me.ok, me.message
-    assert np.array_equal(_resting_rows(me.trajectory["gap"]), _resting_rows(cs.trajectory["gap"]))
+    gap, resting = me.trajectory["gap"], _resting_rows(cs.trajectory["gap"])
+    # resting where CS rests, and never through the skids; an integrator may carry the held
+    # gap (dG/dt = 0) with some rounding, so not to the last bit
+    assert np.abs(gap[resting] - SKID_CLEARANCE_M).max() < 1e-12
+    assert gap.min() > SKID_CLEARANCE_M - 1e-12
     # the issue's target; the integrators' tolerances (rtol 1e-10) are far below it
-    assert np.abs(me.trajectory["gap"] - cs.trajectory["gap"]).max() < 1e-8
+    assert np.abs(gap - cs.trajectory["gap"]).max() < 1e-8
