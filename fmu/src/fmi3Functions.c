@@ -467,7 +467,7 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *discreteStatesN
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance c) {
     BEGIN_FOR("fmi3EnterContinuousTimeMode", EventMode, ModelExchange);
     if (instance->eventIterationPending) {
-        /* FMI 3.0, 3.2.5: Continuous-Time Mode only after the event iteration has converged;
+        /* FMI 3.0, 3.2: Continuous-Time Mode only after the event iteration has converged;
          * skipping it would integrate on with the discrete states of before the event */
         logError(instance, "fmi3EnterContinuousTimeMode: the event iteration has not converged: "
                  "call fmi3UpdateDiscreteStates until discreteStatesNeedUpdate = fmi3False "

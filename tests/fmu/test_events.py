@@ -10,6 +10,7 @@ the master that land on the skids and lift off again.
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import re
 from dataclasses import dataclass
 
@@ -20,6 +21,7 @@ from events import (
     HEAVY_LOAD,
     LOAD_MASS_KG,
     LOAD_TIME_S,
+    MODEL,
     SKID_CLEARANCE_M,
     event_fmus_in,
 )
@@ -34,6 +36,7 @@ from cosim.interface import own_plant_interface
 from cosim.run import open_plant as open_master_plant
 from cosim.run import run_on
 from fmu.parameters import PAPER
+from fmu.source_fmu import FmuBuildError, write_source_fmu
 
 # Open loop: the voltage is dropped (the magnet falls onto the skids), then raised (it lifts
 # off); the load step, the time event, then makes it land once more before STOP_S.
@@ -156,6 +159,16 @@ def test_event_fmus_are_valid_and_declare_their_events(skids, version):
     assert float(start["G_skid"]) == PAPER.Go - 7.5e-3 == SKID_CLEARANCE_M
     assert float(start["M_load"]) == LOAD_MASS_KG and float(start["t_load"]) == LOAD_TIME_S
     assert float(start["Ms"]) == PAPER.Ms  # Table I through the plant's own table
+
+
+def test_indicators_of_the_table_must_match_config_h(tmp_path):
+    one_short = dataclasses.replace(MODEL, event_indicators=("z_land",))
+    with pytest.raises(FmuBuildError, match=r"defines N_EVENT_INDICATORS 2, but MaglevSkids "
+                       r"names 1 event indicator variable\(s\) \['z_land'\]: make them agree"):
+        write_source_fmu(tmp_path, 2, one_short)
+    unknown = dataclasses.replace(MODEL, event_indicators=("z_land", "z_typo"))
+    with pytest.raises(FmuBuildError, match=r"of which \['z_typo'\] are not in its table"):
+        write_source_fmu(tmp_path, 3, unknown)
 
 
 # -- open loop: ME (CVode) against CS (the FMU's own event location) ---------------------------
