@@ -8,8 +8,9 @@ from dataclasses import MISSING, fields
 from pathlib import Path
 
 from controllers import CONTROLLERS
-from cosim.arguments import positive_float, positive_int
+from cosim.arguments import number
 from cosim.errors import ConfigError, CosimError
+from cosim.options import apply, check, scenario_rule
 from cosim.plant import INTERFACES
 from cosim.regress import cli as regress_cli
 from cosim.scenarios import SCENARIOS, MassRamp, RandomTrack, Track
@@ -27,7 +28,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _add_scenario_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--mass-kg", dest="sc_mass_kg", type=float, metavar="X",
+    parser.add_argument("--mass-kg", dest="sc_mass_kg", type=number(float), metavar="X",
                         help="constant suspended mass, or where the load ramp starts "
                         "(default Ms)")
     seen = set()
@@ -39,12 +40,26 @@ def _add_scenario_options(parser: argparse.ArgumentParser) -> None:
             seen.add(f.name)
             default = "" if f.default is MISSING else f" (default {f.default})"
             group.add_argument(f"--{f.name.replace('_', '-')}", dest=f"sc_{f.name}",
-                               type=int if f.name == "seed" else float, metavar="X",
+                               type=number(int if f.name == "seed" else float), metavar="X",
                                help=f"{cls.__name__}.{f.name}{default}")
 
 
 def _scenario_options(args: argparse.Namespace) -> dict:
     return {k[3:]: v for k, v in vars(args).items() if k.startswith("sc_") and v is not None}
+
+
+# `run` options by argparse dest → cosim.options name: each is checked by its rule, the same
+# as in a sweep config and the Python API, and a bad one is a ConfigError naming the flag
+_RUN_OPTIONS = {"step": "step_s", "start": "start_s", "stop": "stop_s", "rtol": "rtol",
+                "observer_gain": "observer_gain", "integral_weight": "integral_weight",
+                "record_every": "record_every", "timeout": "timeout_s"}
+
+
+def _check_run_arguments(args: argparse.Namespace) -> None:
+    for dest, name in _RUN_OPTIONS.items():
+        check(name, getattr(args, dest), label=f"--{dest.replace('_', '-')}")
+    for name, value in _scenario_options(args).items():
+        apply(scenario_rule(name), value, f"--{name.replace('_', '-')}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -59,28 +74,31 @@ def build_parser() -> argparse.ArgumentParser:
                      help="Co-Simulation or Model Exchange (default: the map's, else cs)")
     run.add_argument("--controller", choices=CONTROLLERS, default="dobc")
     run.add_argument("--scenario", choices=SCENARIOS, default="track")
-    run.add_argument("--step", type=positive_float, default=1e-3, metavar="S",
+    run.add_argument("--step", type=number(float), default=1e-3, metavar="S",
                      help="communication step [s] (default 0.001)")
-    run.add_argument("--start", type=float, default=0.0, metavar="T", help="start time [s]")
-    run.add_argument("--stop", type=float, default=5.0, metavar="T", help="stop time [s]")
-    run.add_argument("--rtol", type=positive_float, default=1e-10,
+    run.add_argument("--start", type=number(float), default=0.0, metavar="T",
+                     help="start time [s]")
+    run.add_argument("--stop", type=number(float), default=5.0, metavar="T",
+                     help="stop time [s]")
+    run.add_argument("--rtol", type=number(float), default=1e-10,
                      help="relative tolerance of the ME solver (default 1e-10)")
     run.add_argument("--voltage-limit", action="store_true",
                      help="clip |V_coil - Vo| to Table II's 3·Io·Rc")
-    run.add_argument("--observer-gain", type=positive_float, default=15.0, metavar="L",
+    run.add_argument("--observer-gain", type=number(float), default=15.0, metavar="L",
                      help="DOBC observer gain, L = value·I (default 15, eq. 28)")
-    run.add_argument("--integral-weight", type=positive_float, metavar="Q",
+    run.add_argument("--integral-weight", type=number(float), metavar="Q",
                      help="LQR-I weight on the gap integral (default: matches the DOBC loop's "
                      "slowest pole)")
     run.add_argument("--out", type=Path, help="output folder "
                      "(default results/run-<scenario>-<controller>/)")
     run.add_argument("--no-plot", action="store_true", help="skip the PNG figures")
-    run.add_argument("--record-every", type=positive_int, default=1, metavar="N",
-                     help="record every N-th communication point (default 1: all)")
+    run.add_argument("--record-every", type=number(int), default=1, metavar="N",
+                     help="record every N-th communication point in result.csv (default 1: "
+                     "all); the metrics always use every step")
     run.add_argument("--isolate", action="store_true", default=None,
                      help="run the FMU in a child process: a crash or hang stops the run, "
                      "not maglev-cosim")
-    run.add_argument("--timeout", type=positive_float, metavar="S",
+    run.add_argument("--timeout", type=number(float), metavar="S",
                      help="with --isolate: the longest one FMI call may take (default 10 s)")
     _add_scenario_options(run)
 
@@ -105,6 +123,7 @@ def _run(args: argparse.Namespace) -> int:
     from cosim.output import prepare_dir
     from cosim.run import run
 
+    _check_run_arguments(args)
     if args.stop <= args.start:
         raise ConfigError(f"--stop {args.stop} must be after --start {args.start}")
     out = args.out or Path("results") / f"run-{args.scenario}-{args.controller}"

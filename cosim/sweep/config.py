@@ -24,9 +24,8 @@ import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from controllers import CONTROLLERS
 from cosim.errors import ConfigError
-from cosim.plant import INTERFACES
+from cosim.options import PLANT_PARAMETER, RULES, BadValue, Rule, scenario_rule
 from cosim.scenarios import SCENARIOS, make_scenario
 from fmu.parameters import PAPER, PlantParameters
 
@@ -43,8 +42,6 @@ CONTROLLER_KEYS: dict[str, tuple[type, object]] = {
 }
 # run keys that may be factors (the FMU itself is the same for every run of a sweep)
 RUN_FACTORS = ("interface", "rtol", "step_s", "stop_s", "start_s")
-CHOICES = {"run.interface": INTERFACES, "controller.name": CONTROLLERS,
-           "scenario.name": SCENARIOS}
 DISTRIBUTIONS = {"uniform": ("low", "high"), "normal": ("mean", "std")}
 SECTIONS = ("run", "scenario", "controller", "plant", "factors", "sampling", "figures")
 
@@ -117,6 +114,21 @@ class _Where:
                 if pattern.search(line):
                     return f"{self.source}, line {n}: {key}"
         return f"{self.source}: {key}"
+
+
+_NUMBER = Rule(float)  # a distribution's parameter: any finite number
+
+
+def _rule(address: str) -> Rule | None:
+    """The cosim.options rule of a "<section>.<key>" value; None for a sweep-only key."""
+    section, _, key = address.partition(".")
+    if section == "plant":
+        return PLANT_PARAMETER
+    if section == "scenario":
+        return RULES["scenario"] if key == "name" else scenario_rule(key)
+    if section == "controller" and key == "name":
+        return RULES["controller"]
+    return RULES.get(key) if section in ("run", "controller") else None
 
 
 def load_config(path: str | Path) -> SweepConfig:
@@ -200,14 +212,17 @@ class _Parser:
         return {key: out.get(key, default) for key, (_, default) in keys.items()}
 
     def value(self, address: str, value, kind: type):
-        if kind is float and isinstance(value, int | float) and not isinstance(value, bool):
-            return float(value)
+        """A value of the TOML type the key takes, then by its option's rule (cosim.options:
+        the same as on the command line and in the Python API)."""
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
         if not isinstance(value, kind) or (kind is not bool and isinstance(value, bool)):
             raise self.fail(address, f"must be a {kind.__name__}, got {value!r}")
-        if address in CHOICES and value not in CHOICES[address]:
-            raise self.fail(address, f"unknown value {value!r}: choose one of "
-                            f"{', '.join(CHOICES[address])}")
-        return value
+        rule = _rule(address)
+        try:
+            return value if rule is None else rule.check(value)
+        except BadValue as e:
+            raise self.fail(address, str(e)) from None
 
     def plant_values(self, table: dict) -> dict[str, float]:
         for key, value in table.items():
@@ -253,11 +268,25 @@ class _Parser:
                 raise self.fail(key, f"a {dist} distribution takes exactly "
                                 f"{' and '.join(wanted)}" + (f" (unknown: {', '.join(extra)})"
                                                              if extra else ""))
-            params = {p: self.value(f"{address}.{p}", spec[p], float) for p in wanted}
+            params = {}
+            for p in wanted:
+                try:
+                    params[p] = _NUMBER.check(spec[p])
+                except BadValue as e:
+                    raise self.fail(key, f"{p} {e}") from None
             if dist == "uniform" and not params["low"] < params["high"]:
                 raise self.fail(key, "uniform needs low < high")
             if dist == "normal" and not params["std"] > 0:
                 raise self.fail(key, "normal needs std > 0")
+            # a uniform draw lies between low and high: both must be values the key takes
+            # (a normal one can stray anywhere; a stray sample is that row's error)
+            rule = _rule(address) or _NUMBER
+            for p in ("low", "high") if dist == "uniform" else ("mean",):
+                try:
+                    rule.check(params[p])
+                except BadValue as e:
+                    raise self.fail(key, f"{p} {e}: every sample must be a valid "
+                                    f"{address}") from None
             return Factor(address, distribution=dist, parameters=params)
         raise self.fail(key, "must be a list of values or a table {distribution = ...}")
 
@@ -337,11 +366,14 @@ class _Parser:
         base = {k: v for k, v in config.scenario.items() if k != "name"}
         listed = [f for f in config.factors
                   if f.address.startswith("scenario.") and f.address != "scenario.name"]
-        # each listed value of each scenario factor once (with the others at their first)
-        trials = [base | {f.address.split(".", 1)[1]: (f.values[0] if f.values else 1.0)
-                          for f in listed}]
-        for f in listed:
-            trials += [trials[0] | {f.address.split(".", 1)[1]: v} for v in f.values[1:]]
+        # each listed value of each scenario factor once (with the others at their first); a
+        # sampled one by the ends of a uniform range, or a normal's mean
+        values = {f.address.split(".", 1)[1]: f.values if not f.sampled else tuple(
+            f.parameters[p] for p in DISTRIBUTIONS[f.distribution] if p != "std")
+            for f in listed}
+        trials = [base | {key: v[0] for key, v in values.items()}]
+        for key, v in values.items():
+            trials += [trials[0] | {key: other} for other in v[1:]]
         for name in names.values if names else (config.scenario["name"],):
             if name not in SCENARIOS:
                 raise self.fail("scenario.name", f"unknown scenario {name!r}: choose one of "
