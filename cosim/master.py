@@ -1,10 +1,14 @@
 """The co-simulation master: plant FMU and controller stepped at a fixed communication step.
 
 At each communication point t_k = t0 + k·h: read the plant outputs, compute the controller
-output, record, then hold voltage, rail velocity and mass over [t_k, t_k + h] (zero-order hold)
-and advance the plant. Everything the loop needs is resolved and allocated before it starts;
-inside it there are only float arithmetic, one matrix product (the controller) and the three FMI
-calls, so a step costs about twice the bare FMI calls (benchmarks/bench_master.py).
+output, store the step, then hold voltage, rail velocity and mass over [t_k, t_k + h]
+(zero-order hold) and advance the plant. Everything the loop needs is resolved and allocated
+before it starts; inside it there are only float arithmetic, one matrix product (the
+controller) and the three FMI calls, so a step costs about twice the bare FMI calls
+(benchmarks/bench_master.py). Steps are stored in a buffer of one chunk (CHUNK_STEPS); once per
+chunk, vectorised, they feed the metrics (cosim.metrics.MetricsStream: every step, in constant
+memory) and the kept rows are copied into the recording, so that `record_every` thins the file
+and never a metric, and memory is the recording plus a constant.
 """
 
 from __future__ import annotations
@@ -18,6 +22,8 @@ import numpy as np
 from controllers.discrete import DiscreteController
 from cosim.errors import ConfigError, SimulationError
 from cosim.interface import OperatingPoint, PlantInterface
+from cosim.metrics import MetricsStream
+from cosim.options import check
 from cosim.plant import FmuPlant
 from cosim.scenarios import Scenario
 
@@ -25,17 +31,25 @@ COLUMNS = ("time", "gap", "current", "velocity", "voltage", "rail_velocity", "ma
            "gap_dev", "u_coil", "d_hat_1", "d_hat_2", "d_hat_3")
 UNITS = ("s", "m", "A", "m/s", "V", "m/s", "kg", "m", "V", "", "", "")
 _COL = {name: i for i, name in enumerate(COLUMNS)}
+# what the loop stores per step (u_coil and d̂ adjacent, as in the controller's `applied`);
+# the other columns follow from these or from the scenario
+_BUFFERED = ("gap", "current", "velocity", "u_coil", "d_hat_1", "d_hat_2", "d_hat_3")
+_BUFFERED_AT = np.array([_COL[name] for name in _BUFFERED])  # their columns in the recording
+_GAP, _VELOCITY, _U = (_BUFFERED.index(name) for name in ("gap", "velocity", "u_coil"))
 
 
 @dataclass
 class Trajectory:
-    """What the loop produced: one row per communication point reached, and why it stopped."""
+    """What the loop produced: the kept rows of the points reached, their metrics, and why it
+    stopped."""
 
     data: np.ndarray  # shape (rows, len(COLUMNS)), SI units
     status: str  # "completed", "error" or "interrupted"
     message: str = ""
     limited_steps: int = 0
     columns: tuple[str, ...] = field(default=COLUMNS)
+    steps: int = 0  # communication points reached (rows only every record_every-th)
+    metrics: dict[str, float] = field(default_factory=dict)  # of every step reached
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.data[:, _COL[name]]
@@ -52,11 +66,8 @@ def time_grid(start_s: float, stop_s: float, step_s: float) -> np.ndarray:
 
 def grid_size(start_s: float, stop_s: float, step_s: float) -> int:
     """The number of communication points of time_grid, checked, without making the grid."""
-    for name, value in (("start", start_s), ("stop", stop_s), ("step", step_s)):
-        if not np.isfinite(value):
-            raise ConfigError(f"{name} time must be a finite number of seconds, got {value}")
-    if not step_s > 0:
-        raise ConfigError(f"communication step must be positive, got {step_s} s")
+    start_s, stop_s, step_s = (check(name, value) for name, value in (
+        ("start_s", start_s), ("stop_s", stop_s), ("step_s", step_s)))
     if not stop_s > start_s:
         raise ConfigError(f"stop time {stop_s} s must be after the start time {start_s} s")
     steps = (stop_s - start_s) / step_s
@@ -80,10 +91,10 @@ def simulate(
     """Run the closed loop; an FMU failure stops the run but keeps every row reached.
 
     record_every: keep every n-th communication point (t0, t0 + n·h, ...); the loop still
-    steps at h. The recording is allocated before the loop, one row per kept point.
+    steps at h. The recording is allocated before the loop, one row per kept point. The metrics
+    (Trajectory.metrics) are those of every step reached, whatever is kept.
     """
-    if not (isinstance(record_every, int) and record_every >= 1):
-        raise ConfigError(f"record_every must be a whole number ≥ 1, got {record_every!r}")
+    record_every = check("record_every", record_every)
     # t_k = t0 + k·h is computed where needed (the same doubles as time_grid's): neither the
     # grid nor the scenario is held for every step, only the recording (memory ∝ kept rows)
     steps = grid_size(start_s, stop_s, step_s)
@@ -95,6 +106,11 @@ def simulate(
     time_column += start_s
     sample = scenario.sampler(step_s)
     rail_column, mass_column = data[:, _COL["rail_velocity"]], data[:, _COL["mass"]]
+    # Every step of the current chunk, full rate, in _BUFFERED's columns: the metrics are
+    # computed from it and the kept rows copied from it into the recording, once per chunk.
+    buffer = np.zeros((min(CHUNK_STEPS, steps), len(_BUFFERED)))
+    stream = MetricsStream(scenario.start_s)
+    gap_m, current_A, voltage_V = op.gap_m, op.current_A, op.voltage_V
 
     def chunk(k0: int) -> tuple[int, memoryview, memoryview]:
         """The scenario on steps k0 … k1 − 1 (ZOH values), its kept rows recorded."""
@@ -107,6 +123,22 @@ def simulate(
         # the scenario as Python floats, one at a time, without a list of them all
         return k1, memoryview(rail), memoryview(mass)
 
+    def flush(k0: int, reached: int) -> None:
+        """Steps stream.steps … reached − 1 (in the buffer from k0): kept rows, then metrics.
+
+        Called again after a Ctrl-C inside it, it does what is left: the copy is idempotent and
+        the stream's state changes in one assignment, last.
+        """
+        done = stream.steps
+        if reached <= done:
+            return
+        first = -(-done // record_every) * record_every
+        kept = slice(first // record_every, (reached - 1) // record_every + 1)
+        data[kept, _BUFFERED_AT] = buffer[first - k0:reached - k0:record_every]
+        fed = buffer[done - k0:reached - k0]
+        stream.update(start_s + step_s * np.arange(done, reached, dtype=float),
+                      fed[:, _GAP] - gap_m, fed[:, _U], fed[:, _VELOCITY])
+
     n_hat = controller.n_estimates
     controller.reset()
     advance = controller.advance
@@ -114,16 +146,15 @@ def simulate(
     # say) through its `step`, with an array.
     step_values = plant.step_values if isinstance(plant, FmuPlant) else _values_step(plant)
     # Memoryviews store a Python float into an array without making a numpy scalar; the
-    # recording is one flat view (row r starts at r·width), so that [u; d̂] is copied from the
-    # controller's buffer as one slice (~0.2 µs less per ~3 µs step than indexing 2-D).
-    record, width = memoryview(data.reshape(-1)), len(COLUMNS)
+    # buffer is one flat view (step j of the chunk starts at j·width), so that [u; d̂] is copied
+    # from the controller's buffer as one slice (~0.2 µs less per ~3 µs step than 2-D indexing).
+    record, width = memoryview(buffer.reshape(-1)), len(_BUFFERED)
     x, applied = memoryview(controller.measured), memoryview(controller.applied)
-    gap_m, current_A, voltage_V = op.gap_m, op.current_A, op.voltage_V
     last = steps - 1
     k0 = 0
     k1, rail_at, mass_at = chunk(k0)
 
-    status, message, row = "completed", "", 0
+    status, message, reached = "completed", "", 0
     try:
         y = plant.start(start_s, np.array([voltage_V, rail_at[0], mass_at[0]]),
                         plant_parameters)
@@ -136,36 +167,34 @@ def simulate(
             x[1] = velocity
             x[2] = gap_dev
             u = advance()
-            if k % record_every == 0:
-                at = width * row
-                record[at + 1] = gap
-                record[at + 2] = current
-                record[at + 3] = velocity
-                record[at + 8:at + 9 + n_hat] = applied  # u_coil, d_hat_1.. are adjacent
-                row += 1
+            j = k - k0
+            at = width * j
+            record[at] = gap
+            record[at + 1] = current
+            record[at + 2] = velocity
+            record[at + 3:at + 4 + n_hat] = applied  # u_coil, d_hat_1.. are adjacent
+            reached = k + 1  # step k is complete (a Ctrl-C before here loses only step k)
             if k == last:
                 break
-            if k == k1:
-                k0 = k1
-                k1, rail_at, mass_at = chunk(k0)
             gap, current, velocity = step_values(
-                start_s + step_s * k, step_s, voltage_V + u, rail_at[k - k0], mass_at[k - k0])
+                start_s + step_s * k, step_s, voltage_V + u, rail_at[j], mass_at[j])
+            if reached == k1:
+                flush(k0, k1)
+                k0, (k1, rail_at, mass_at) = k1, chunk(k1)
     except SimulationError as e:
-        status, message, rows = "error", str(e), row
+        status, message = "error", str(e)
     except KeyboardInterrupt:
         # the user stopped it: keep what was reached, so the files say so and lose nothing
-        last_kept_s = start_s + step_s * record_every * max(row - 1, 0)
-        status, message, rows = "interrupted", (
-            f"interrupted by the user after t = {last_kept_s:.6g} s"), row
-    else:
-        rows = len(data)
+        status, message = "interrupted", (
+            f"interrupted by the user after t = {start_s + step_s * max(reached - 1, 0):.6g} s")
+    flush(k0, reached)
+    rows = (reached - 1) // record_every + 1 if reached else 0
     # columns that follow from recorded ones, computed once (the same doubles as per step)
     data[:rows, _COL["voltage"]] = voltage_V + data[:rows, _COL["u_coil"]]
     data[:rows, _COL["gap_dev"]] = data[:rows, _COL["gap"]] - gap_m
-    if n_hat == 0:
-        data[:, 9:12] = 0.0
     return Trajectory(data=data[:rows], status=status, message=message,
-                      limited_steps=controller.limited_steps)
+                      limited_steps=controller.limited_steps, steps=reached,
+                      metrics=stream.result())
 
 
 def _non_finite(plant, t_s: float, outputs: tuple[float, float, float]) -> SimulationError:

@@ -15,6 +15,8 @@ from __future__ import annotations
 import numpy as np
 
 SETTLING_BAND = 0.02  # settling: within 2 % of the peak deviation
+METRICS = ("peak_gap_dev_m", "peak_u_coil_V", "settling_time_s", "steady_state_error_m",
+           "rms_gap_dev_m", "rms_accel_m_s2")
 
 
 def table_ii_limits(Go: float, Io: float, Rc: float) -> dict[str, float]:
@@ -27,11 +29,80 @@ def table_ii_limits(Go: float, Io: float, Rc: float) -> dict[str, float]:
     }
 
 
+class MetricsStream:
+    """The metrics of a run, fed its communication steps in consecutive stretches.
+
+    The master feeds every step, whatever it records, from a buffer of one chunk: the state
+    here is a few numbers, so memory does not grow with the run. Each metric is the table's
+    definition over all steps fed; fed everything at once it is `compute_metrics`.
+
+    Settling time needs the final peak P, unknown until the end: the last k with
+    |d_k| > 2 %·P. Keep the running peak and the last k above 2 % of it. When a later stretch
+    raises the peak, its own maximum is above 2 % of the new peak, so the last step above the
+    new band lies in that stretch or after it: what came before never matters again.
+    """
+
+    def __init__(self, scenario_start_s: float) -> None:
+        self.scenario_start_s = scenario_start_s
+        # (steps fed, peak |d|, time of the last |d| > band·peak, peak |u|, Σd², last d, Σa²,
+        #  count of a, last time, last velocity): one tuple, replaced whole, so that a Ctrl-C
+        #  inside `update` leaves the state of the stretches before it, never half of one
+        self._state = (0, 0.0, None, 0.0, 0.0, 0.0, 0.0, 0, None, None)
+
+    @property
+    def steps(self) -> int:
+        """How many steps have been fed."""
+        return self._state[0]
+
+    def update(self, time_s: np.ndarray, gap_dev_m: np.ndarray, u_coil_V: np.ndarray,
+               velocity_m_s: np.ndarray) -> None:
+        """The next len(time_s) steps (the 1-D arrays of one stretch, in time order)."""
+        n = len(time_s)
+        if n == 0:
+            return
+        steps, peak, outside_s, peak_u, sum_d2, _, sum_a2, n_a, t_last, v_last = self._state
+        size = np.abs(gap_dev_m)
+        peak = max(peak, float(size.max()))
+        above = size > SETTLING_BAND * peak
+        if above.any():
+            outside_s = float(time_s[n - 1 - int(np.argmax(above[::-1]))])
+        if t_last is not None:  # the acceleration across the boundary with the last stretch
+            time_s = np.concatenate(([t_last], time_s))
+            velocity_m_s = np.concatenate(([v_last], velocity_m_s))
+        accel = np.diff(velocity_m_s) / np.diff(time_s)
+        self._state = (
+            steps + n, peak, outside_s, max(peak_u, float(np.abs(u_coil_V).max())),
+            sum_d2 + float(np.dot(gap_dev_m, gap_dev_m)), float(gap_dev_m[-1]),
+            sum_a2 + float(np.dot(accel, accel)), n_a + len(accel),
+            float(time_s[-1]), float(velocity_m_s[-1]),
+        )
+
+    def result(self) -> dict[str, float]:
+        """The metrics of the steps fed; NaN for every metric when none was (no data)."""
+        steps, peak, outside_s, peak_u, sum_d2, last_d, sum_a2, n_a, _, _ = self._state
+        if steps == 0:
+            return dict.fromkeys(METRICS, float("nan"))
+        settling = 0.0 if peak == 0.0 or outside_s is None else max(
+            0.0, outside_s - self.scenario_start_s)
+        return {
+            "peak_gap_dev_m": peak,
+            "peak_u_coil_V": peak_u,
+            "settling_time_s": settling,
+            "steady_state_error_m": last_d,
+            "rms_gap_dev_m": float(np.sqrt(sum_d2 / steps)),
+            "rms_accel_m_s2": float(np.sqrt(sum_a2 / n_a)) if n_a else 0.0,
+        }
+
+
 def compute_metrics(
     time_s: np.ndarray, gap_dev_m: np.ndarray, u_coil_V: np.ndarray, velocity_m_s: np.ndarray,
     scenario_start_s: float,
 ) -> dict[str, float]:
-    peak = float(np.max(np.abs(gap_dev_m))) if len(gap_dev_m) else 0.0
+    """The metrics of a whole series at once (every row a step), as the table defines them;
+    a run computes them with `MetricsStream` from every step, whatever it records."""
+    if len(time_s) == 0:
+        return dict.fromkeys(METRICS, float("nan"))
+    peak = float(np.max(np.abs(gap_dev_m)))
     outside = np.nonzero(np.abs(gap_dev_m) > SETTLING_BAND * peak)[0]
     if peak == 0.0 or len(outside) == 0:
         settling = 0.0
@@ -40,10 +111,10 @@ def compute_metrics(
     accel = np.diff(velocity_m_s) / np.diff(time_s) if len(time_s) > 1 else np.zeros(1)
     return {
         "peak_gap_dev_m": peak,
-        "peak_u_coil_V": float(np.max(np.abs(u_coil_V))) if len(u_coil_V) else 0.0,
+        "peak_u_coil_V": float(np.max(np.abs(u_coil_V))),
         "settling_time_s": settling,
-        "steady_state_error_m": float(gap_dev_m[-1]) if len(gap_dev_m) else 0.0,
-        "rms_gap_dev_m": float(np.sqrt(np.mean(gap_dev_m**2))) if len(gap_dev_m) else 0.0,
+        "steady_state_error_m": float(gap_dev_m[-1]),
+        "rms_gap_dev_m": float(np.sqrt(np.mean(gap_dev_m**2))),
         "rms_accel_m_s2": float(np.sqrt(np.mean(accel**2))),
     }
 

@@ -6,12 +6,15 @@ sweep can reuse one FMU instance (with `FmuPlant.reset`) across many runs.
 
 from __future__ import annotations
 
+import inspect
+import math
 from collections import OrderedDict
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
+
 from controllers import (
-    CONTROLLERS,
     DiscreteController,
     LinearModel,
     design_controller,
@@ -19,9 +22,10 @@ from controllers import (
 )
 from cosim.errors import ConfigError
 from cosim.interface import OperatingPoint, PlantInterface, own_plant_interface
-from cosim.master import Trajectory, simulate
-from cosim.metrics import compute_metrics, table_ii_checks, table_ii_limits
-from cosim.plant import INTERFACES, FmuPlant
+from cosim.master import Trajectory, grid_size, simulate
+from cosim.metrics import table_ii_checks, table_ii_limits
+from cosim.options import check_options
+from cosim.plant import FmuPlant
 from cosim.plant_map import PlantMap, load_plant_map
 from cosim.scenarios import make_scenario
 from fmu.parameters import PAPER, PlantParameters
@@ -45,15 +49,22 @@ class RunResult:
         return self.status == "completed"
 
     def summary(self) -> dict:
+        """What summary.json holds; a metric of a run that reached no step is null."""
         return {
             "status": self.status,
             "error": self.message or None,
-            **self.metrics,
-            "table_ii": self.table_ii,
+            **{k: _number(v) for k, v in self.metrics.items()},
+            "table_ii": {k: {key: _number(v) for key, v in check.items()}
+                         for k, check in self.table_ii.items()},
             "actuator_limited_steps": self.trajectory.limited_steps,
             "gains": self.gains,
             "options": self.config,
         }
+
+
+def _number(value):
+    """NaN (no data) as None, so that summary.json is JSON (which has no NaN)."""
+    return None if isinstance(value, float) and math.isnan(value) else value
 
 
 def _display_path(path: Path) -> str:
@@ -75,10 +86,29 @@ def _design(name: str, model: LinearModel, step_s: float, **options) -> Discrete
     key = (name, model.A.tobytes(), model.Bu.tobytes(), model.Bd.tobytes(),
            model.C.tobytes(), step_s, tuple(sorted(options.items())))
     if key not in _DESIGNS:
-        _DESIGNS[key] = design_controller(name, model, step_s, **options)
+        _DESIGNS[key] = _checked_design(name, model, step_s, options)
         if len(_DESIGNS) > _DESIGNS_KEPT:
             _DESIGNS.popitem(last=False)
     return replace(_DESIGNS[key])
+
+
+def _checked_design(name: str, model: LinearModel, step_s: float,
+                    options: dict) -> DiscreteController:
+    """design_controller, or a ConfigError naming the design options it cannot work with: an
+    extreme gain or weight (finite, positive) can fail to solve or give gains that overflow."""
+    given = ", ".join(f"{k} = {v:g}" for k, v in options.items()
+                      if k in ("observer_gain", "integral_weight") and v is not None)
+    what = f"the {name} controller" + (f" with {given}" if given else "")
+    hint = "choose a value nearer the default" if given else "check the linear model"
+    try:
+        with np.errstate(all="ignore"):  # an overflow shows in the gains, checked below
+            ctrl = design_controller(name, model, step_s, **options)
+    except ValueError as e:  # the design's own refusals, and numpy's LinAlgError
+        raise ConfigError(f"cannot design {what}: {str(e).rstrip('.')}; {hint}") from None
+    if not all(np.isfinite(m).all() for m in (ctrl.Ac, ctrl.Bx, ctrl.Bu, ctrl.Cu, ctrl.Du,
+                                               ctrl.Cd, ctrl.Dd)):
+        raise ConfigError(f"{what} has non-finite gains; {hint}")
+    return ctrl
 
 
 def open_plant(
@@ -91,20 +121,20 @@ def open_plant(
     isolate: run the FMU in a child process (cosim.isolated), so that a crash or hang in it
     becomes PlantCrashed / PlantTimeout (after timeout_s per call) instead of killing the master.
     """
-    if interface not in INTERFACES:
-        raise ConfigError(f"unknown interface {interface!r}: choose one of {', '.join(INTERFACES)}")
-    if not 0 < rtol < 1:
-        raise ConfigError(f"relative tolerance must be in (0, 1), got {rtol}")
+    o = check_options({"plant": plant, "interface": interface, "rtol": rtol, "isolate": isolate,
+                       "timeout_s": timeout_s})
+    plant, interface, rtol, timeout_s = o["plant"], o["interface"] or "cs", o["rtol"], o[
+        "timeout_s"]
+    if not isinstance(plant_interface, PlantInterface) and plant_interface is not None:
+        raise ConfigError(f"plant_interface must be a PlantInterface, got {plant_interface!r}")
     if plant is None:
         from fmu import ensure_fmus
 
         plant = ensure_fmus().fmi2
     plant_interface = plant_interface or own_plant_interface(PAPER)
-    if isolate or timeout_s is not None:
+    if o["isolate"] or timeout_s is not None:
         from cosim.isolated import DEFAULT_TIMEOUT_S, IsolatedPlant
 
-        if timeout_s is not None and not timeout_s > 0:
-            raise ConfigError(f"timeout must be positive, got {timeout_s} s")
         return IsolatedPlant(plant, plant_interface, kind=interface, rtol=rtol,
                              instance_name=instance_name, timeout_s=timeout_s or DEFAULT_TIMEOUT_S)
     return FmuPlant(plant, plant_interface, kind=interface, rtol=rtol,
@@ -136,11 +166,24 @@ def run_on(
     plant_parameters: FMU start values for this run only (the plant is perturbed, the
     controller is not). model: the linear model to design from; default, the paper's analytic
     model at design_parameters. record_every: keep every n-th communication point (the loop
-    still steps at step_s; the metrics are computed from the kept rows).
+    still steps at step_s, and the metrics are those of every step).
+
+    Every option is checked by its rule in cosim.options: a bad one is a ConfigError naming it.
     """
-    if controller not in CONTROLLERS:
-        raise ConfigError(
-            f"unknown controller {controller!r}: choose one of {', '.join(CONTROLLERS)}")
+    o = check_options({
+        "controller": controller, "scenario": scenario, "step_s": step_s, "stop_s": stop_s,
+        "start_s": start_s, "voltage_limit": voltage_limit, "observer_gain": observer_gain,
+        "integral_weight": integral_weight, "scenario_options": scenario_options,
+        "plant_parameters": plant_parameters, "record_every": record_every})
+    controller, scenario, step_s, stop_s, start_s = (
+        o[k] for k in ("controller", "scenario", "step_s", "stop_s", "start_s"))
+    scenario_options, plant_parameters = o["scenario_options"], o["plant_parameters"]
+    grid_size(start_s, stop_s, step_s)  # a stop time off the step grid fails before the design
+    for name, value, kind in (("model", model, LinearModel),
+                              ("design_parameters", design_parameters, PlantParameters),
+                              ("operating_point", operating_point, OperatingPoint)):
+        if not isinstance(value, kind) and not (value is None and name != "design_parameters"):
+            raise ConfigError(f"{name} must be a {kind.__name__}, got {value!r}")
     params = design_parameters
     sc = make_scenario(scenario, nominal_mass_kg=params.Ms, **(scenario_options or {}))
     if plant.interface.mass is None and sc.varies_mass(params.Ms):
@@ -152,8 +195,8 @@ def run_on(
     limits = table_ii_limits(params.Go, params.Io, params.Rc)
     model = model or paper_model(params)
     ctrl = _design(controller, model, step_s,
-                   u_limit_V=limits["peak_u_coil_V"] if voltage_limit else None,
-                   observer_gain=observer_gain, integral_weight=integral_weight)
+                   u_limit_V=limits["peak_u_coil_V"] if o["voltage_limit"] else None,
+                   observer_gain=o["observer_gain"], integral_weight=o["integral_weight"])
     config = {
         "plant": _display_path(plant.path), "interface": plant.kind, "controller": controller,
         "scenario": sc.describe(), "step_s": step_s, "start_s": start_s, "stop_s": stop_s,
@@ -161,11 +204,12 @@ def run_on(
         "rtol": plant.rtol if plant.kind == "me" else None,
         "voltage_limit_V": ctrl.u_limit_V, "linear_model": model.source,
         "design_parameters": params.as_dict(), "plant_parameters": plant_parameters or {},
+        # result.csv keeps every record_every-th step; the metrics are of every step
+        "record_every": o["record_every"],
     }
     traj = simulate(plant, ctrl, sc, start_s, stop_s, step_s, plant_parameters,
-                    record_every=record_every, operating_point=operating_point)
-    metrics = compute_metrics(traj["time"], traj["gap_dev"], traj["u_coil"], traj["velocity"],
-                              sc.start_s)
+                    record_every=o["record_every"], operating_point=operating_point)
+    metrics = traj.metrics
     checks = table_ii_checks(metrics, limits)
     if traj.status != "completed":
         for check in checks.values():  # a run that stopped early has not shown it meets one
@@ -225,6 +269,17 @@ def run(
     isolate / timeout_s: run the FMU in a child process (see open_plant); a map's
     [plant] isolate = true asks for it too.
     """
+    unknown = sorted(set(options) - set(_RUN_ON_OPTIONS))
+    if unknown:
+        raise ConfigError(f"run() has no option {unknown[0]!r}; it takes plant, interface, rtol, "
+                          f"out_dir, plot, plant_map, isolate, timeout_s, "
+                          f"{', '.join(_RUN_ON_OPTIONS)}")
+    o = check_options({"plant": plant, "interface": interface, "rtol": rtol, "out_dir": out_dir,
+                       "plot": plot, "plant_map": plant_map, "isolate": isolate,
+                       "timeout_s": timeout_s, **options})
+    plant, interface, rtol, plant_map, isolate, timeout_s = (o[k] for k in (
+        "plant", "interface", "rtol", "plant_map", "isolate", "timeout_s"))
+    options = {k: o[k] for k in options}
     if plant_map is not None:
         pm, kind, model = mapped_plant(plant_map, plant, interface)
         options = {"model": model, "design_parameters": pm.design_parameters(), **options}
@@ -241,5 +296,9 @@ def run(
     if out_dir is not None:
         from cosim.output import write_run
 
-        write_run(result, Path(out_dir), plot=plot)
+        write_run(result, Path(out_dir), plot=o["plot"])
     return result
+
+
+# the keywords `run` passes on to `run_on` (all but the open plant)
+_RUN_ON_OPTIONS = tuple(inspect.signature(run_on).parameters)[1:]
