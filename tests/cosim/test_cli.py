@@ -22,7 +22,19 @@ def cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
         (["run", "--stop", "1", "--start", "2"], "must be after --start"),
         (["run", "--interface", "se"], "invalid choice: 'se'"),
         (["run", "--record-every", "0"], "must be at least 1"),
+        (["run", "--record-every", "2.0"], "'2.0' is not a whole number"),
         (["frobnicate"], "invalid choice: 'frobnicate'"),
+        # accepted once, then a traceback from the middle of the run
+        (["run", "--isolate", "--timeout", "inf"], "--timeout must be a finite number, got inf"),
+        (["run", "--timeout", "1e9"], "--timeout must be at most 1e+06"),  # poll(2)'s limit
+        (["run", "--observer-gain", "inf"], "--observer-gain must be a finite number"),
+        (["run", "--controller", "lqri", "--integral-weight", "inf"],
+         "--integral-weight must be a finite number"),
+        (["run", "--mass-kg", "inf"], "--mass-kg must be a finite number"),
+        # finite and positive, but no design exists: one line, no numpy warning before it
+        (["run", "--observer-gain", "1e300", "--stop", "0.1"], "non-finite gains"),
+        (["run", "--controller", "lqri", "--integral-weight", "1e-300", "--stop", "0.1"],
+         "cannot design the lqri controller with observer_gain = 15, integral_weight = 1e-300"),
     ],
 )
 def test_bad_option_is_one_line_and_exit_2(args, expected):
@@ -62,3 +74,22 @@ def test_run_prints_the_table_ii_verdict(fmus, tmp_path):
     assert p.returncode == 0, p.stderr
     assert "Table II: peak_gap_dev_m pass" in p.stdout
     assert (tmp_path / "r" / "result.csv").is_file()
+
+
+def test_record_every_thins_the_file_and_never_a_metric(fmus, tmp_path):
+    import json
+
+    summaries = {}
+    for every in ("1", "100000"):  # 100 000: only the row at t = 0 is written
+        out = tmp_path / every
+        p = cli("run", "--plant", str(fmus.fmi2), "--no-plot", "--record-every", every,
+                "--out", str(out))
+        assert p.returncode == 0, p.stderr
+        assert "peak gap deviation 5.737 mm" in p.stdout, p.stdout  # Fig. 2: 5.74 mm, not 0
+        summaries[every] = json.loads((out / "summary.json").read_text())
+        assert summaries[every]["options"]["record_every"] == int(every)
+    rows = (tmp_path / "100000" / "result.csv").read_text().splitlines()
+    assert len(rows) == 2  # the header and t = 0
+    full, thin = summaries["1"], summaries["100000"]
+    assert {k: v for k, v in full.items() if k != "options"} == {
+        k: v for k, v in thin.items() if k != "options"}

@@ -15,7 +15,8 @@ from faults import FAULT_INTERFACE, fault_fmus_in, fault_parameters
 from controllers import design_controller, paper_model
 from cosim.errors import ConfigError, SimulationError
 from cosim.interface import own_plant_interface
-from cosim.master import COLUMNS, simulate
+from cosim.master import CHUNK_STEPS, COLUMNS, Trajectory, simulate
+from cosim.metrics import compute_metrics
 from cosim.plant import FmuPlant
 from cosim.scenarios import make_scenario
 from fmu.parameters import PAPER
@@ -124,7 +125,7 @@ def test_decimation_records_every_nth_row_exactly(fmus, every):
     assert kept.data.tobytes() == full.data[::every].tobytes()
 
 
-@pytest.mark.parametrize("every", [0, -1, 1.5])
+@pytest.mark.parametrize("every", [0, -1, 1.5, 2.0, True])
 def test_decimation_must_be_a_whole_number(fmus, every):
     with pytest.raises(ConfigError, match="record_every"):
         closed_loop(fmus.fmi2, record_every=every)
@@ -166,10 +167,12 @@ def test_a_warning_from_a_raw_call_is_logged_and_the_run_goes_on(faulty):
         assert any("[Warning]" in m for m in plant.log.messages)
 
 
-def test_memory_is_the_recording_and_the_sampled_scenario(fmus):
-    # Everything per step is preallocated: the peak is the recording (12 columns) plus the
-    # time grid and the scenario sampled on it (3 columns, with their temporaries while they
-    # are computed), not a growing list; 64 kB covers the fixed part.
+def test_memory_is_the_recording_plus_a_constant(fmus):
+    # Everything per step is preallocated and the scenario is sampled chunk by chunk: beyond
+    # the recording (12 columns of the kept rows), the peak is a constant — the full-rate
+    # buffer of one chunk the metrics are computed from (4096 × 7 doubles, 229 kB), a chunk of
+    # scenario samples with its temporaries, interpreter noise. 50 000 steps of anything kept
+    # at full rate (8 bytes each: 400 kB) would exceed it.
     scenario = make_scenario("track", nominal_mass_kg=PAPER.Ms)
     ctrl = design_controller("dobc", paper_model(PAPER), STEP_S)
     steps = 50_000
@@ -177,9 +180,58 @@ def test_memory_is_the_recording_and_the_sampled_scenario(fmus):
         simulate(plant, ctrl, scenario, 0.0, 0.01, STEP_S)
         plant.reset()
         tracemalloc.start()
-        traj = simulate(plant, ctrl, scenario, 0.0, steps * STEP_S, STEP_S, record_every=10)
+        traj = simulate(plant, ctrl, scenario, 0.0, steps * STEP_S, STEP_S, record_every=1000)
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
-    assert traj.status == "completed"
-    grid_bytes = 8 * (steps + 1)
-    assert peak < traj.data.nbytes + 8 * grid_bytes + 64_000
+    assert traj.status == "completed" and traj.steps == steps + 1 and len(traj.data) == 51
+    assert peak < traj.data.nbytes + 700_000
+
+
+def reference_metrics(traj) -> dict[str, float]:
+    """The metrics of a full-rate recording, by the table's definition on the whole series."""
+    return compute_metrics(traj["time"], traj["gap_dev"], traj["u_coil"], traj["velocity"], 0.0)
+
+
+def assert_same_metrics(got: dict, want: dict) -> None:
+    """Equal, the RMS values to the last bits: they sum per chunk, the definition at once."""
+    assert set(got) == set(want)
+    for key, value in want.items():
+        if key.startswith("rms_"):
+            assert got[key] == pytest.approx(value, rel=1e-13, abs=0.0), key
+        else:
+            assert got[key] == value, key
+
+
+def test_metrics_are_of_every_step_whatever_is_recorded(fmus):
+    stop_s = 2.5 * CHUNK_STEPS * STEP_S  # three chunks, the last one partial
+    full, _ = closed_loop(fmus.fmi2, stop_s=stop_s)
+    assert full.steps == len(full.data) == 10241
+    assert_same_metrics(full.metrics, reference_metrics(full))
+    assert full.metrics["peak_gap_dev_m"] == pytest.approx(5.74e-3, abs=0.01e-3)
+    for every in (7, 1000, 100_000):  # 100 000: only the row at t = 0 is kept
+        kept, _ = closed_loop(fmus.fmi2, stop_s=stop_s, record_every=every)
+        assert kept.steps == full.steps and len(kept.data) == len(range(0, full.steps, every))
+        assert kept.metrics == full.metrics, every  # the same numbers, bit for bit
+
+
+@pytest.mark.parametrize("every", [1, 1000])
+def test_a_run_stopped_early_has_the_metrics_of_every_step_reached(fmus, every):
+    scenario = make_scenario("track", nominal_mass_kg=PAPER.Ms)
+    ctrl = design_controller("dobc", paper_model(PAPER), STEP_S)
+    with FmuPlant(fmus.fmi2, INTERFACE) as plant:
+        full = simulate(plant, ctrl, scenario, 0.0, 6.0, STEP_S)
+        plant.reset()
+        step, calls = plant.step_values, []
+
+        def interrupted_in_the_second_chunk(*args):
+            calls.append(1)
+            if len(calls) == 5000:  # stepping from t = 4.999 s: that row was reached
+                raise KeyboardInterrupt
+            return step(*args)
+
+        plant.step_values = interrupted_in_the_second_chunk
+        stopped = simulate(plant, ctrl, scenario, 0.0, 6.0, STEP_S, record_every=every)
+    assert stopped.status == "interrupted" and "after t = 4.999 s" in stopped.message
+    assert stopped.steps == 5000 and len(stopped.data) == len(range(0, 5000, every))
+    head = Trajectory(data=full.data[:5000], status="completed")
+    assert_same_metrics(stopped.metrics, reference_metrics(head))

@@ -86,6 +86,7 @@ def test_run_writes_csv_summary_and_figures(fmus, tmp_path):
                 "table_ii", "gains", "options", "status"):
         assert key in summary
     assert summary["gains"]["Kd"] == pytest.approx([-2.1, 35.97, 742.16], abs=5e-3)
+    assert summary["options"]["record_every"] == 1
     for name in ("gap.png", "voltage.png", "current.png", "velocity.png"):
         assert (out / name).stat().st_size > 10_000
 
@@ -181,3 +182,55 @@ def test_cli_ctrl_c_exits_130_with_a_valid_truncated_result(fmus, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted" and 10 < len(rows) < 30001
     assert np.all(np.isfinite(rows))  # only rows actually reached, nothing half-written
+
+
+def test_summary_says_how_often_the_file_records(fmus, tmp_path):
+    out = tmp_path / "thin"
+    r = run(plant=fmus.fmi2, stop_s=0.5, record_every=100, out_dir=out, plot=False)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["options"]["record_every"] == 100
+    assert len(np.loadtxt(out / "result.csv", delimiter=",", skiprows=1)) == 6  # 0, 0.1 … 0.5
+    assert summary["peak_gap_dev_m"] == r.metrics["peak_gap_dev_m"] > 0  # of all 501 steps
+
+
+@pytest.fixture(scope="module")
+def faulty(tmp_path_factory):
+    from faults import fault_fmus_in
+
+    return fault_fmus_in(tmp_path_factory.getbasetemp())
+
+
+def run_faulty(faulty, fault: str, call: str = "doStep", **options):
+    from faults import FAULT_INTERFACE, fault_parameters
+
+    from cosim.plant import FmuPlant
+    from cosim.run import run_on
+
+    with FmuPlant(faulty.fmu, FAULT_INTERFACE) as plant:
+        return run_on(plant, scenario="none", stop_s=0.2, **options,
+                      plant_parameters=fault_parameters(fault, 0.05, call))
+
+
+def test_a_run_that_fails_has_the_metrics_of_every_step_reached(faulty):
+    from cosim.metrics import compute_metrics
+
+    full = run_faulty(faulty, "nan")
+    thin = run_faulty(faulty, "nan", record_every=1000)
+    assert full.status == thin.status == "error"
+    assert full.trajectory.steps == thin.trajectory.steps == len(full.trajectory.data) == 51
+    assert len(thin.trajectory.data) == 1  # t = 0 only, but the metrics know t = 0.05 s
+    t = full.trajectory
+    assert thin.metrics == full.metrics == compute_metrics(
+        t["time"], t["gap_dev"], t["u_coil"], t["velocity"], 0.0)
+
+
+def test_a_run_that_reaches_no_step_has_no_metric(faulty, tmp_path):
+    from cosim.output import write_run
+
+    r = run_faulty(faulty, "error", call="exitInitializationMode")
+    assert r.status == "error" and r.trajectory.steps == 0
+    assert all(np.isnan(v) for v in r.metrics.values())
+    assert not any(check["pass"] for check in r.table_ii.values())
+    write_run(r, tmp_path / "none", plot=False)
+    summary = json.loads((tmp_path / "none" / "summary.json").read_text())  # strict JSON
+    assert summary["peak_gap_dev_m"] is None and summary["rms_accel_m_s2"] is None

@@ -78,6 +78,22 @@ def test_nested_tables_address_factors_like_quoted_keys():
         ("[sampling]\ncount = 3", "no factor has a distribution"),
         ("[factors]\n\"plant.Rc\" = [8.0]\n[figures]\nmap = [\"plant.Rc\", \"plant.Lc\"]",
          "must name two factors"),
+        # every value by its option's rule (cosim.options), as on the command line
+        ("[factors]\n\"plant.Rc\" = {distribution = \"uniform\", low = -inf, high = 12}\n"
+         "[sampling]\ncount = 2", "line 2: factors.plant.Rc: low must be a finite number"),
+        ("[factors]\n\"plant.Rc\" = {distribution = \"normal\", mean = 10, std = inf}\n"
+         "[sampling]\ncount = 2", "factors.plant.Rc: std must be a finite number, got inf"),
+        ("[factors]\n\"controller.observer_gain\" = {distribution = \"uniform\", low = -5, "
+         "high = 20}\n[sampling]\ncount = 2",
+         "low must be positive, got -5.0: every sample must be a valid controller.observer_gain"),
+        ("[factors]\n\"plant.Rc\" = [8.0, nan]", "line 2: plant.Rc: must be a finite number"),
+        ("[factors]\n\"controller.observer_gain\" = [15, 0]", "must be positive, got 0.0"),
+        ("[factors]\n\"run.rtol\" = [1e-6, 1.5]", "run.rtol: must be below 1, got 1.5"),
+        ("[plant]\nRc = nan", "line 2: plant.Rc: must be a finite number, got nan"),
+        ("[controller]\nname = \"lqri\"\nintegral_weight = 0",
+         "line 3: controller.integral_weight: must be positive, got 0.0"),
+        ("[scenario]\nmass_kg = inf", "line 2: scenario.mass_kg: must be a finite number"),
+        ("[factors]\n\"scenario.seed\" = [1, -2]", "scenario.seed: must be at least 0, got -2"),
     ],
 )
 def test_bad_config_is_one_config_error_naming_the_key(text, expected):
@@ -89,10 +105,25 @@ def test_bad_config_is_one_config_error_naming_the_key(text, expected):
 
 def test_every_listed_scenario_value_is_checked_up_front():
     text = '[factors]\n"scenario.mass_kg" = [1000.0, -5.0]\n'
-    with pytest.raises(ConfigError, match="mass must be positive"):
+    with pytest.raises(ConfigError, match="line 2: scenario.mass_kg: must be positive"):
+        parse_config(text, source="s.toml")
+    # a value that is wrong only with the others: the scenario itself is built for each
+    text = '[scenario]\nname = "load"\n[factors]\n"scenario.ramp_end_s" = [3.0, 0.5]\n'
+    with pytest.raises(ConfigError, match="the load ramp must end after it starts"):
         parse_config(text, source="s.toml")
 
 
 def test_a_bad_stop_time_is_told_in_the_configs_own_words():
     with pytest.raises(ConfigError, match=r"use run.stop_s = 1"):
         parse_config("[run]\nstop_s = 1.0005", source="s.toml")
+
+
+def test_a_sampled_scenario_factor_is_checked_at_the_ends_of_its_range():
+    base = '[scenario]\nname = "load"\n[sampling]\ncount = 2\n[factors]\n'
+    # the ramp starts at 1 s: ends drawn from [2, 4] s are fine, from [0.2, 0.5] s never
+    config = parse_config(base + '"scenario.ramp_end_s" = {distribution = "uniform", '
+                          "low = 2.0, high = 4.0}\n", source="s.toml")
+    assert all(2.0 <= c.spec["scenario_options"]["ramp_end_s"] < 4.0 for c in expand(config))
+    with pytest.raises(ConfigError, match="the load ramp must end after it starts"):
+        parse_config(base + '"scenario.ramp_end_s" = {distribution = "uniform", '
+                     "low = 0.2, high = 0.5}\n", source="s.toml")
