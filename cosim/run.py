@@ -92,12 +92,16 @@ def _design(name: str, model: LinearModel, step_s: float, **options) -> Discrete
     return replace(_DESIGNS[key])
 
 
+# the design options a user sets (run_on's defaults); others are the model's or the limit's
+_DESIGN_DEFAULTS = {"observer_gain": 15.0, "integral_weight": None}
+
+
 def _checked_design(name: str, model: LinearModel, step_s: float,
                     options: dict) -> DiscreteController:
     """design_controller, or a ConfigError naming the design options it cannot work with: an
     extreme gain or weight (finite, positive) can fail to solve or give gains that overflow."""
     given = ", ".join(f"{k} = {v:g}" for k, v in options.items()
-                      if k in ("observer_gain", "integral_weight") and v is not None)
+                      if v is not None and v != _DESIGN_DEFAULTS.get(k, v))
     what = f"the {name} controller" + (f" with {given}" if given else "")
     hint = "choose a value nearer the default" if given else "check the linear model"
     try:

@@ -34,7 +34,7 @@ def cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
         # finite and positive, but no design exists: one line, no numpy warning before it
         (["run", "--observer-gain", "1e300", "--stop", "0.1"], "non-finite gains"),
         (["run", "--controller", "lqri", "--integral-weight", "1e-300", "--stop", "0.1"],
-         "cannot design the lqri controller with observer_gain = 15, integral_weight = 1e-300"),
+         "cannot design the lqri controller with integral_weight = 1e-300"),
     ],
 )
 def test_bad_option_is_one_line_and_exit_2(args, expected):

@@ -72,7 +72,8 @@ def test_open_plant_checks_its_timeout_before_starting_a_process():
     ({"observer_gain": 1e300}, "the dobc controller with observer_gain = 1e+300 has non-finite "
                                "gains; choose a value nearer the default"),
     ({"controller": "lqri", "integral_weight": 1e-300},
-     "cannot design the lqri controller with observer_gain = 15, integral_weight = 1e-300"),
+     "cannot design the lqri controller with integral_weight = 1e-300: Failed to find a "
+     "finite solution; choose a value nearer the default"),
     ({"controller": "lqri", "observer_gain": 1e-300}, "no integral weight gives LQR-I"),
 ])
 def test_a_value_no_design_exists_for_is_a_config_error(fmus, options, expected):
