@@ -9,7 +9,7 @@ from pathlib import Path
 
 from controllers import CONTROLLERS
 from cosim.arguments import positive_float, positive_int
-from cosim.errors import ConfigError, CosimError
+from cosim.errors import ConfigError, CosimError, OutputError
 from cosim.plant import INTERFACES
 from cosim.regress import cli as regress_cli
 from cosim.scenarios import SCENARIOS, MassRamp, RandomTrack, Track
@@ -102,20 +102,29 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from cosim.output import prepare_dir
+    from cosim.output import RunFolder, write_run
     from cosim.run import run
 
     if args.stop <= args.start:
         raise ConfigError(f"--stop {args.stop} must be after --start {args.start}")
     out = args.out or Path("results") / f"run-{args.scenario}-{args.controller}"
-    prepare_dir(out)  # fail before simulating, not after
-    result = run(plant=args.plant, plant_map=args.plant_map, interface=args.interface,
-                 controller=args.controller, scenario=args.scenario, step_s=args.step,
-                 start_s=args.start, stop_s=args.stop,
-                 rtol=args.rtol, voltage_limit=args.voltage_limit,
-                 observer_gain=args.observer_gain, integral_weight=args.integral_weight,
-                 scenario_options=_scenario_options(args), out_dir=out, plot=not args.no_plot,
-                 isolate=args.isolate, timeout_s=args.timeout, record_every=args.record_every)
+    write_error: OutputError | None = None
+    interrupted_writing = False
+    # claimed before simulating: a folder in use or unwritable fails now, not after the run
+    with RunFolder(out) as folder:
+        result = run(plant=args.plant, plant_map=args.plant_map, interface=args.interface,
+                     controller=args.controller, scenario=args.scenario, step_s=args.step,
+                     start_s=args.start, stop_s=args.stop,
+                     rtol=args.rtol, voltage_limit=args.voltage_limit,
+                     observer_gain=args.observer_gain, integral_weight=args.integral_weight,
+                     scenario_options=_scenario_options(args), isolate=args.isolate,
+                     timeout_s=args.timeout, record_every=args.record_every)
+        try:
+            write_run(result, folder, plot=not args.no_plot)
+        except OutputError as e:  # the metrics are printed all the same
+            write_error = e
+        except KeyboardInterrupt:
+            interrupted_writing = True
     m = result.metrics
     checks = "; ".join(f"{k} {'pass' if c['pass'] else 'FAIL'}" for k, c in result.table_ii.items())
     print(f"{result.status}: peak gap deviation {m['peak_gap_dev_m'] * 1e3:.3f} mm, "
@@ -125,6 +134,14 @@ def _run(args: argparse.Namespace) -> int:
     print(f"Table II: {checks}")
     if result.trajectory.limited_steps:
         print(f"voltage limit active in {result.trajectory.limited_steps} steps")
+    written = ", ".join(p.name for p in result.files) or "nothing"
+    if interrupted_writing:
+        print(f"maglev-cosim run: interrupted while writing {out}/; wrote {written} "
+              "(summary.json lists what is missing)", file=sys.stderr)
+        return 130
+    if write_error is not None:
+        print(f"maglev-cosim run: error: {write_error}; wrote {written}", file=sys.stderr)
+        return 2
     print(f"wrote {out}/")
     if result.status == "interrupted":
         print(f"maglev-cosim run: {result.message}; the rows reached are in {out}/",

@@ -33,3 +33,15 @@ class PlantCrashed(SimulationError):
 
 class PlantTimeout(SimulationError):
     """An isolated plant did not answer an FMI call within its timeout."""
+
+
+class OutputError(CosimError):
+    """A result file could not be written (disk full, file-size limit, permission).
+
+    Raised after every file that could be written has been, with a summary.json saying which
+    ones are missing and why; `written` lists the files that are there.
+    """
+
+    def __init__(self, message: str, written: list | None = None):
+        super().__init__(message)
+        self.written = written or []

@@ -1,20 +1,81 @@
-"""Writing a run to disk: result.csv, summary.json and figures, each written atomically."""
+"""Writing a run to its folder: result.csv, summary.json and the figures, as one run's set.
+
+A run folder holds the files of one run (`RUN_FILES`); whatever happens while they are written,
+it never mixes two runs, and summary.json never names a file that is not there:
+
+| what happens                     | what the folder holds afterwards                         |
+|----------------------------------|----------------------------------------------------------|
+| nothing                          | the run's files; summary.json lists them ("files")       |
+| another run into the same folder | (that second run refuses before it simulates)            |
+| Ctrl-C while writing (a second   | the files finished before it, and a summary.json whose   |
+| one, if the first stopped the    | "files_not_written" names the others and why; exit 130   |
+| simulation)                      |                                                          |
+| disk full, file-size limit, no   | the same; the error names the file (exit 2) and the      |
+| permission                       | metrics are printed                                      |
+| kill -9, power loss              | the previous run's files untouched (or, in the last few  |
+|                                  | milliseconds, this run's without summary.json), and      |
+|                                  | `.NAME.*.tmp` leftovers that the next run removes        |
+| an earlier run wrote files this  | those are removed (figures, then --no-plot: no figures)  |
+| one does not                     |                                                          |
+
+How: each file is first written to a temporary `.NAME.XXXXXXXX.tmp` in the folder (the slow part:
+the CSV) while the previous run's files stay as they are. Then, with Ctrl-C held back for those
+few milliseconds, every file of the previous run is removed, the new ones are renamed into place
+(a rename within a folder is atomic) and summary.json is written last.
+
+The folder is locked (`fcntl.flock` on `.maglev-cosim.lock` in it) from before the simulation to
+the last file. The kernel releases the lock when the process ends, however it ends, so a killed
+run never leaves its folder locked. A second run into a locked folder refuses at once instead of
+waiting: the first may run for hours (a long scenario, an isolated plant that hangs until its
+timeout), a wait would look like a hang, and the second run would overwrite the first's results
+anyway; nothing has been simulated when it refuses.
+"""
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import json
 import os
+import signal
 import tempfile
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 from fmpy.util import write_csv
 
-from cosim.errors import ConfigError
+from cosim.errors import ConfigError, OutputError
+from cosim.plots import RUN_FIGURE_NAMES
+
+RUN_FILES = ("result.csv", "summary.json", *RUN_FIGURE_NAMES)
+LOCK_NAME = ".maglev-cosim.lock"
+INTERRUPTED = "not written: interrupted (Ctrl-C) while the files were being written"
+
+_FIXES = {
+    errno.ENOSPC: "the disk is full: free some space or choose another output folder",
+    errno.EDQUOT: "the disk quota is used up: free some space or choose another output folder",
+    errno.EFBIG: "the file is larger than this process may write (the file-size limit, "
+                 "ulimit -f): raise the limit or choose a shorter run",
+    errno.EACCES: "permission denied: choose an output folder you can write to",
+    errno.EPERM: "permission denied: choose an output folder you can write to",
+    errno.EROFS: "the file system is read-only: choose another output folder",
+    errno.EISDIR: "a folder has that name: remove it or choose another output folder",
+}
+
+
+def describe_os_error(path: Path, error: OSError) -> str:
+    """One line for a failed write: the file, the system's reason, and what to do."""
+    code = errno.errorcode.get(error.errno, "") if error.errno else ""
+    reason = error.strerror or str(error)
+    fix = _FIXES.get(error.errno, "check the output folder")
+    return f"cannot write {path}: {reason}{f' ({code})' if code else ''}; {fix}"
 
 
 def prepare_dir(out_dir: Path) -> Path:
-    """Create the output folder, or say clearly why it cannot be written."""
+    """Create an output folder, or say clearly why it cannot be written."""
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         probe = tempfile.NamedTemporaryFile(dir=out_dir, prefix=".write-test-", delete=True)
@@ -24,41 +85,204 @@ def prepare_dir(out_dir: Path) -> Path:
     return out_dir
 
 
-def _atomic(path: Path, write) -> None:
-    """Write through a temporary file in the same folder, then rename: never a half file."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    os.chmod(tmp, 0o644)  # mkstemp makes it private; results are meant to be shared
+class RunFolder:
+    """An output folder claimed by one run: created, locked, cleared of a killed run's
+    temporaries; `with RunFolder(path) as folder:` holds it until the block ends."""
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        self._lock: int | None = None
+
+    def __enter__(self) -> RunFolder:
+        self.claim()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+    def claim(self) -> None:
+        """Lock the folder for this run, or raise ConfigError naming it (before any simulating)."""
+        if self._lock is not None:
+            return
+        if self.path.exists() and not self.path.is_dir():
+            raise ConfigError(f"output folder {self.path} exists and is not a folder: "
+                              "choose another output folder")
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.path / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        except OSError as e:
+            raise ConfigError(f"cannot write to output folder {self.path}: "
+                              f"{e.strerror or e}") from e
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as e:
+            holder = _lock_holder(fd)
+            os.close(fd)
+            if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+                raise ConfigError(
+                    f"output folder {self.path} is in use by another run"
+                    f"{f' (pid {holder})' if holder else ''}: wait for it to finish or choose "
+                    "another output folder") from None
+            raise ConfigError(f"cannot lock output folder {self.path} ({e.strerror or e}): "
+                              "choose a folder on a local disk") from e
+        self._lock = fd
+        try:
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode())
+            self._check_names()
+            self._remove_leftovers()
+            os.unlink(self._temporary("summary.json"))  # can files be made here at all?
+        except OSError as e:
+            self.release()
+            raise ConfigError(f"cannot write to output folder {self.path}: "
+                              f"{e.strerror or e}") from e
+        except BaseException:
+            self.release()
+            raise
+
+    def release(self) -> None:
+        if self._lock is not None:
+            os.close(self._lock)  # closing the last descriptor releases the flock
+            self._lock = None
+
+    def stage(self, name: str, write: Callable[[Path], None]) -> Path:
+        """write(tmp) to a fresh temporary beside `name`; returns it complete, or removes it
+        and raises (OSError, KeyboardInterrupt)."""
+        tmp = self._temporary(name)
+        try:
+            write(tmp)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return tmp
+
+    def replace_files(self, staged: dict[str, Path], missing: dict[str, str]) -> list[Path]:
+        """Remove every run file in the folder, then rename the staged ones into place; a file
+        that cannot be renamed goes into `missing`. Returns the files now there."""
+        written = []
+        for name in RUN_FILES:
+            try:
+                (self.path / name).unlink(missing_ok=True)
+            except OSError as e:
+                missing.setdefault(name, describe_os_error(self.path / name, e))
+        for name, tmp in staged.items():
+            target = self.path / name
+            try:
+                os.replace(tmp, target)
+                written.append(target)
+            except OSError as e:
+                tmp.unlink(missing_ok=True)
+                missing[name] = describe_os_error(target, e)
+        return written
+
+    def _temporary(self, name: str) -> Path:
+        fd, tmp = tempfile.mkstemp(dir=self.path, prefix=f".{name}.", suffix=".tmp")
+        os.close(fd)
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; results are meant to be shared
+        return Path(tmp)
+
+    def _check_names(self) -> None:
+        for name in RUN_FILES:
+            path = self.path / name
+            if path.is_dir() and not path.is_symlink():
+                raise ConfigError(f"{path} is a folder, but a run writes a file of that name "
+                                  "there: remove it or choose another output folder")
+
+    def _remove_leftovers(self) -> None:
+        """The temporaries of a run that was killed while writing (only this module's names;
+        called with the lock held, so no live run is writing them)."""
+        for name in RUN_FILES:
+            for tmp in self.path.glob(f".{name}.*.tmp"):
+                if tmp.is_file() and not tmp.is_symlink():
+                    tmp.unlink(missing_ok=True)
+
+
+def _lock_holder(fd: int) -> int | None:
     try:
-        write(Path(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+    except OSError:
+        return None
+    return int(text) if text.isdigit() else None
 
 
-def write_result_csv(path: Path, columns: tuple[str, ...], data: np.ndarray) -> None:
+@contextmanager
+def interrupts_held() -> Iterator[None]:
+    """Ctrl-C during the block is held back and delivered when it ends (as the previous
+    handler would have had it: KeyboardInterrupt by default)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # only the main thread receives signals in Python
+        return
+    pending: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if pending:
+            if callable(previous):
+                previous(signal.SIGINT, None)
+            elif previous == signal.SIG_DFL:
+                os.kill(os.getpid(), signal.SIGINT)
+
+
+def _write_csv(result) -> Callable[[Path], None]:
     """The FMI cross-check CSV layout (quoted header, time first) via fmpy.util.write_csv."""
+    traj = result.trajectory
+    columns, data = traj.columns, traj.data
     table = np.rec.fromarrays(data.T, names=list(columns)) if len(data) else np.zeros(
         0, dtype=[(c, float) for c in columns])
-    _atomic(path, lambda tmp: write_csv(tmp, table))
+    return lambda tmp: write_csv(tmp, table)
 
 
-def write_json(path: Path, content: dict) -> None:
-    _atomic(path, lambda tmp: tmp.write_text(json.dumps(content, indent=2) + "\n"))
+def _write_figure(result, name: str) -> Callable[[Path], None]:
+    from cosim.plots import run_figure, save
+
+    return lambda tmp: save(run_figure(result, name), tmp)
 
 
-def write_run(result, out_dir: Path, plot: bool = True) -> list[Path]:
-    """result.csv, summary.json and (unless plot=False) the four time-series figures."""
-    prepare_dir(out_dir)
-    traj = result.trajectory
-    csv_path, json_path = out_dir / "result.csv", out_dir / "summary.json"
-    write_result_csv(csv_path, traj.columns, traj.data)
-    write_json(json_path, result.summary())
-    files = [csv_path, json_path]
-    if plot and len(traj.data):
-        from cosim.plots import plot_run
+def write_run(result, out: str | os.PathLike | RunFolder, plot: bool = True) -> list[Path]:
+    """result.csv, summary.json and (unless plot=False) the four time-series figures.
 
-        files += plot_run(result, out_dir)
-    result.files = files
-    return files
+    out: a folder (claimed for the writing) or a RunFolder already claimed. Returns the files
+    written. Raises OutputError if a file could not be written, KeyboardInterrupt on Ctrl-C,
+    both after writing every file it could and a summary.json saying which are missing.
+    """
+    if not isinstance(out, RunFolder):
+        with RunFolder(out) as folder:
+            return write_run(result, folder, plot)
+    planned = ["result.csv"]
+    if plot and len(result.trajectory.data):
+        planned += RUN_FIGURE_NAMES
+    staged: dict[str, Path] = {}
+    missing: dict[str, str] = {}
+    interrupted = False
+    try:
+        for name in planned:
+            writer = _write_csv(result) if name == "result.csv" else _write_figure(result, name)
+            try:
+                staged[name] = out.stage(name, writer)
+            except OSError as e:
+                missing[name] = describe_os_error(out.path / name, e)
+    except KeyboardInterrupt:
+        interrupted = True
+        missing.update({n: INTERRUPTED for n in planned if n not in staged and n not in missing})
+    with interrupts_held():
+        written = out.replace_files(staged, missing)
+        summary = {**result.summary(), "files": [p.name for p in written],
+                   "files_not_written": dict(missing)}
+        target = out.path / "summary.json"
+        try:
+            tmp = out.stage("summary.json", lambda tmp: tmp.write_text(
+                json.dumps(summary, indent=2) + "\n"))
+            os.replace(tmp, target)
+            written.append(target)
+        except OSError as e:
+            missing["summary.json"] = describe_os_error(target, e)
+        result.files = written
+    if interrupted:
+        raise KeyboardInterrupt
+    if missing:
+        first, *others = missing
+        also = f" (not written either: {', '.join(others)})" if others else ""
+        raise OutputError(missing[first] + also, written)
+    return written

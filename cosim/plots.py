@@ -16,26 +16,28 @@ RUN_FIGURES = (
     ("current", "coil current I [A]", 1.0, "current.png"),
     ("velocity", "magnet vertical velocity ż [m/s]", 1.0, "velocity.png"),
 )
+RUN_FIGURE_NAMES = tuple(figure[3] for figure in RUN_FIGURES)
 
 
 def save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    """Write `fig` as PNG (whatever the name ends with: a run stages it as a .tmp) and close it."""
+    try:
+        fig.tight_layout()
+        fig.savefig(path, dpi=110, format="png")
+    finally:
+        plt.close(fig)
     return path
 
 
-def plot_run(result, out_dir: Path) -> list[Path]:
+def run_figure(result, name: str):
+    """The run's time series for figure `name` (one of RUN_FIGURE_NAMES), not yet saved."""
+    column, label, scale = next((c, lab, s) for c, lab, s, n in RUN_FIGURES if n == name)
     traj = result.trajectory
     cfg = result.config
-    title = f"{cfg['controller']} on scenario {cfg['scenario']['name']} ({cfg['interface']})"
-    paths = []
-    for column, label, scale, name in RUN_FIGURES:
-        fig, ax = plt.subplots(figsize=(7, 3.5))
-        ax.plot(traj["time"], traj[column] * scale)
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel(label)
-        ax.set_title(title)
-        ax.grid(True, alpha=0.3)
-        paths.append(save(fig, out_dir / name))
-    return paths
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(traj["time"], traj[column] * scale)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(label)
+    ax.set_title(f"{cfg['controller']} on scenario {cfg['scenario']['name']} ({cfg['interface']})")
+    ax.grid(True, alpha=0.3)
+    return fig
