@@ -273,6 +273,10 @@ class _FileLog(FmuLog):
         super().add(status, category, message)
         self._file.write(json.dumps(self.messages[-1]) + "\n")
 
+    def extend(self, messages: list[str]) -> None:
+        self.messages += messages
+        self._file.writelines(json.dumps(m) + "\n" for m in messages)
+
     def clear(self) -> None:
         self.messages.clear()
         self._file.seek(0)
@@ -316,7 +320,7 @@ def _serve(conn: Connection, fmu_path: str, interface: PlantInterface, kind: str
             elif op == _LOAD:
                 plant = FmuPlant(fmu_path, interface, kind=kind, rtol=rtol,
                                  instance_name=instance_name)
-                log.messages[:0] = plant.log.messages  # anything logged while instantiating
+                log.extend(plant.log.messages)  # anything logged while instantiating
                 plant.log = log
                 reply = json.dumps({"fmi_version": plant.fmi_version}).encode()
             elif op == _START:

@@ -33,6 +33,7 @@ from cosim.errors import PlantError, SimulationError
 from cosim.fmi_calls import DISCARD, WARNING, RawCalls
 from cosim.interface import PlantInterface, Signal
 from cosim.plant_check import ResolvedRole, inspect_plant
+from cosim.plant_load import load_error_message
 
 INTERFACES = ("cs", "me")
 
@@ -98,7 +99,8 @@ class FmuPlant:
             shutil.rmtree(self._unzipdir, ignore_errors=True)
             if isinstance(e, PlantError):
                 raise
-            raise PlantError(f"cannot load {self.path.name}: {e}") from e
+            raise PlantError(load_error_message(self.path, self._unzipdir, md, kind, e,
+                                                self.log.tail())) from e
         finally:
             os.chdir(cwd)
         self._closed = False

@@ -16,6 +16,7 @@ from fmpy import read_model_description
 from cosim.archive import check_archive_safety
 from cosim.errors import PlantError
 from cosim.interface import INPUT_ROLES, OUTPUT_ROLES, PlantInterface
+from cosim.plant_load import library_problem
 from cosim.units import role_conversion
 
 
@@ -69,7 +70,7 @@ def _binary_problem(fmu: Path, md, kind: str) -> str | None:
             fix = (f"rebuild it for this platform (fmpy compile {fmu.name})" if has_sources
                    else "export it for this platform from its tool")
             return f"{fmu.name} has no binary for this platform ({wanted} is missing): {fix}"
-    return None
+        return library_problem(zf, fmu.name, wanted)  # empty, text, another machine's
 
 
 def inspect_plant(fmu: str | Path, interface: PlantInterface, kind: str) -> PlantReport:

@@ -1,4 +1,9 @@
-"""`maglev-cosim check-plant MAP.toml|FMU`: each role, its variable, and every problem found."""
+"""`maglev-cosim check-plant MAP.toml|FMU`: each role, its variable, and every problem found.
+
+The archive and model description are checked first (cosim.plant_check); if they pass, the FMU
+is loaded and instantiated in a child process (cosim.plant_load), as a run would open it, and
+what that says (a refusal, a crash, the FMU's own log) is part of the report.
+"""
 
 from __future__ import annotations
 
@@ -7,11 +12,15 @@ from pathlib import Path
 from cosim.errors import PlantError
 from cosim.interface import own_plant_interface
 from cosim.plant_check import PlantReport, inspect_plant
+from cosim.plant_load import LoadCheck, load_in_child
 from cosim.plant_map import load_plant_map
 from fmu.parameters import PAPER
 
+_NAMES = {"cs": "Co-Simulation", "me": "Model Exchange"}
 
-def render(report: PlantReport, kind: str) -> str:
+
+def render(report: PlantReport, kind: str, load: LoadCheck | None = None) -> str:
+    """The roles table, what loading said (None: not tried) and the problems."""
     head = ("role", "variable", "causality", "unit", "start", "to SI")
     rows = [head]
     for r in report.roles:
@@ -24,6 +33,15 @@ def render(report: PlantReport, kind: str) -> str:
              f"{', '.join(report.interfaces) or 'none'}; checked: {kind}", ""]
     lines += ["  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip()
               for row in rows]
+    lines.append("")
+    if load is None:
+        lines.append("not loaded: fix the problems below first")
+    elif load.problem:
+        lines.append(f"loading it for {_NAMES[kind]} in a child process failed: see below")
+    else:
+        lines.append(f"loaded and instantiated for {_NAMES[kind]} in a child process")
+        lines += ["the FMU logged:", *(f"  {m}" for m in load.log)] if load.log else [
+            "the FMU logged nothing"]
     lines.append("")
     if report.problems:
         lines.append(f"{len(report.problems)} problem(s):")
@@ -38,10 +56,17 @@ def check_plant_command(target: Path, interface: str | None) -> int:
     if target.suffix.lower() == ".toml":
         pm = load_plant_map(target)
         fmu, plant, kind = pm.fmu, pm.plant, interface or pm.interface
+        timeout_s = pm.timeout_s
     elif target.suffix.lower() == ".fmu" or target.is_file():
         fmu, plant, kind = target, own_plant_interface(PAPER), interface or "cs"
+        timeout_s = None
     else:
         raise PlantError(f"{target} is neither a plant map (.toml) nor an FMU: check the path")
     report = inspect_plant(fmu, plant, kind)
-    print(render(report, kind))
+    load = None
+    if report.ok:  # a run would open it: do so, where a crash cannot take the checker down
+        load = load_in_child(fmu, plant, kind, timeout_s=timeout_s)
+        if load.problem:
+            report.problems.append(load.problem)
+    print(render(report, kind, load))
     return 1 if report.problems else 0

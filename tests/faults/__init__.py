@@ -26,6 +26,8 @@ FAULTS = {"none": 0, "segfault": 1, "abort": 2, "hang": 3, "discard": 4, "error"
           "fatal": 6, "nan": 7, "warning": 8, "exit": 9}
 CALLS = {"doStep": 0, "exitInitializationMode": 1, "getReal": 2}
 CRASH_IN_INSTANTIATE = "crash-in-instantiate"  # an instance name, see faults.c
+LOG_IN_INSTANTIATE = "log-in-instantiate"  # an instance name: logs one line
+ELFOSABI_FREEBSD = 9  # e_ident[EI_OSABI]: glibc loads only SYSV (0) and GNU (3) libraries
 
 # The equilibrium the FMU holds: a controller regulating about it outputs ~0.
 FAULT_INTERFACE = PlantInterface(
@@ -92,7 +94,9 @@ class FaultFmus:
     """The built fault FMU and variants of it that cannot be loaded."""
 
     fmu: Path  # MaglevFaults.fmu
-    bad_library: Path  # the shared library is not an ELF file: loading it fails
+    # a library the dynamic loader refuses although its ELF header passes the header check
+    # (cosim.plant_load): the OS ABI byte says FreeBSD, so loading fails in FMPy itself
+    bad_library: Path
 
 
 def build_fault_fmus(out_dir: Path) -> FaultFmus:
@@ -122,7 +126,9 @@ def build_fault_fmus(out_dir: Path) -> FaultFmus:
     library = f"binaries/{fmpy.platform}/{MODEL_IDENTIFIER}{fmpy.sharedLibraryExtension}"
     with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(bad, "w") as dst:
         for info in src.infolist():
-            data = b"this is not a shared library\n" if info.filename == library else src.read(info)
+            data = src.read(info)
+            if info.filename == library:
+                data = data[:7] + bytes([ELFOSABI_FREEBSD]) + data[8:]
             dst.writestr(info, data)
     return FaultFmus(fmu=fmu, bad_library=bad)
 

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import os
+import re
 import stat
+import struct
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
@@ -101,3 +103,59 @@ def other_platform_only(good: Path, out: Path) -> Path:
     def change(name: str, data: bytes) -> bytes | None:
         return None if name.startswith("binaries/") or name.startswith("sources/") else data
     return _rewrite(good, out, change, {"binaries/win64/MaglevFaults.dll": b"MZ"})
+
+
+# -- shared libraries that cannot be loaded (the archive and its XML are fine) ---------------
+
+def _is_library(name: str) -> bool:
+    return name.startswith("binaries/") and name.endswith((".so", ".dylib", ".dll"))
+
+
+def replaced_library(good: Path, out: Path, change: Callable[[bytes], bytes]) -> Path:
+    """Every shared library of `good` replaced by change(its bytes)."""
+    return _rewrite(good, out, lambda n, d: change(d) if _is_library(n) else d)
+
+
+def empty_library(good: Path, out: Path) -> Path:
+    return replaced_library(good, out, lambda data: b"")
+
+
+def text_library(good: Path, out: Path) -> Path:
+    return replaced_library(good, out, lambda data: b"#!/bin/sh\necho not a library\n")
+
+
+def lfs_pointer_library(good: Path, out: Path) -> Path:
+    """What a repository checked out without Git LFS holds instead of the binary."""
+    return replaced_library(good, out, lambda data: (
+        b"version https://git-lfs.github.com/spec/v1\n"
+        b"oid sha256:4d7a214614ab2935c943f9e0ff69d22eadbb8f32b1258daaa5e2ca24d1a8b4b2\n"
+        b"size 35528\n"))
+
+
+def truncated_library(good: Path, out: Path) -> Path:
+    """The first 4 KiB of the library: a valid ELF header whose segments are missing (the
+    dynamic loader dies of SIGBUS mapping them)."""
+    return replaced_library(good, out, lambda data: data[:4096])
+
+
+def other_machine_library(good: Path, out: Path) -> Path:
+    """e_machine patched (ELF header offset 18) to a machine this one is not: AArch64 on any
+    other, x86-64 on AArch64."""
+    def change(data: bytes) -> bytes:
+        order = "<" if data[5] == 1 else ">"
+        machine = struct.unpack_from(f"{order}H", data, 18)[0]
+        other = 62 if machine == 183 else 183
+        return data[:18] + struct.pack(f"{order}H", other) + data[20:]
+    return replaced_library(good, out, change)
+
+
+def wrong_guid(good: Path, out: Path, guid: str = "{00000000-0000-0000-0000-000000000000}"
+               ) -> Path:
+    """modelDescription.xml with another guid than the one its binary was built with."""
+    def change(name: str, data: bytes) -> bytes:
+        if name != DESCRIPTION:
+            return data
+        changed, n = re.subn(rb'guid="[^"]*"', f'guid="{guid}"'.encode(), data, count=1)
+        assert n == 1, "no guid attribute in the model description"
+        return changed
+    return _rewrite(good, out, change)

@@ -11,7 +11,7 @@
  *   discard_max_step  with fault 4: steps no longer than this succeed [s] (0: none does)
  *
  * fmi2Instantiate itself crashes for the instance name "crash-in-instantiate" (the parameters
- * cannot be set before it). Every fault is announced through the logger callback first, so a
+ * cannot be set before it), and logs a line for "log-in-instantiate". Every fault is announced through the logger callback first, so a
  * test can check that the FMU's last words reach the user.
  */
 #include <math.h>
@@ -110,6 +110,9 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String token,
         return NULL;
     }
     memcpy(m->values, START, sizeof(START));
+    if (strcmp(m->name, "log-in-instantiate") == 0)
+        cb->logger(cb->componentEnvironment, m->name, fmi2OK, "logStatusWarning",
+                   "instantiated %s", m->name);
     return m;
 }
 
