@@ -134,13 +134,17 @@ def _run(args: argparse.Namespace) -> int:
     print(f"Table II: {checks}")
     if result.trajectory.limited_steps:
         print(f"voltage limit active in {result.trajectory.limited_steps} steps")
-    written = ", ".join(p.name for p in result.files) or "nothing"
+    written = ", ".join(p.name for p in result.files)
     if interrupted_writing:
-        print(f"maglev-cosim run: interrupted while writing {out}/; wrote {written} "
-              "(summary.json lists what is missing)", file=sys.stderr)
+        listed = " (summary.json lists what is missing)" if "summary.json" in written else ""
+        print(f"maglev-cosim run: interrupted while writing {out}/; wrote {written or 'nothing'}"
+              f"{listed}", file=sys.stderr)
         return 130
     if write_error is not None:
-        print(f"maglev-cosim run: error: {write_error}; wrote {written}", file=sys.stderr)
+        print(f"maglev-cosim run: error: {write_error}{f'; wrote {written}' if written else ''}",
+              file=sys.stderr)
+        if result.status != "completed":  # the run's own outcome, which is not the files'
+            print(f"{result.status}: {result.message}", file=sys.stderr)
         return 2
     print(f"wrote {out}/")
     if result.status == "interrupted":

@@ -11,7 +11,9 @@ it never mixes two runs, and summary.json never names a file that is not there:
 | one, if the first stopped the    | "files_not_written" names the others and why; exit 130   |
 | simulation)                      |                                                          |
 | disk full, file-size limit, no   | the same; the error names the file (exit 2) and the      |
-| permission                       | metrics are printed                                      |
+| permission                       | metrics are printed (if not even summary.json could be   |
+|                                  | written, and nothing else was: the previous run's files, |
+|                                  | untouched)                                               |
 | kill -9, power loss              | the previous run's files untouched (or, in the last few  |
 |                                  | milliseconds, this run's without summary.json), and      |
 |                                  | `.NAME.*.tmp` leftovers that the next run removes        |
@@ -109,10 +111,14 @@ class RunFolder:
                               "choose another output folder")
         try:
             self.path.mkdir(parents=True, exist_ok=True)
-            fd = os.open(self.path / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
         except OSError as e:
             raise ConfigError(f"cannot write to output folder {self.path}: "
                               f"{e.strerror or e}") from e
+        try:
+            fd = os.open(self.path / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        except OSError as e:
+            raise ConfigError(f"cannot write to output folder {self.path} (its lock file "
+                              f"{LOCK_NAME}: {e.strerror or e})") from e
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as e:
@@ -223,6 +229,8 @@ def interrupts_held() -> Iterator[None]:
                 previous(signal.SIGINT, None)
             elif previous == signal.SIG_DFL:
                 os.kill(os.getpid(), signal.SIGINT)
+            elif previous is None:  # a handler installed outside Python: Python's default
+                raise KeyboardInterrupt
 
 
 def _write_csv(result) -> Callable[[Path], None]:
@@ -267,22 +275,45 @@ def write_run(result, out: str | os.PathLike | RunFolder, plot: bool = True) -> 
         interrupted = True
         missing.update({n: INTERRUPTED for n in planned if n not in staged and n not in missing})
     with interrupts_held():
-        written = out.replace_files(staged, missing)
-        summary = {**result.summary(), "files": [p.name for p in written],
-                   "files_not_written": dict(missing)}
-        target = out.path / "summary.json"
-        try:
-            tmp = out.stage("summary.json", lambda tmp: tmp.write_text(
-                json.dumps(summary, indent=2) + "\n"))
-            os.replace(tmp, target)
-            written.append(target)
-        except OSError as e:
-            missing["summary.json"] = describe_os_error(target, e)
-        result.files = written
+        result.files = _commit(result, out, staged, missing)
     if interrupted:
         raise KeyboardInterrupt
     if missing:
         first, *others = missing
         also = f" (not written either: {', '.join(others)})" if others else ""
-        raise OutputError(missing[first] + also, written)
+        kept = "" if result.files else (
+            "; nothing of this run was written, the folder's files are as they were")
+        raise OutputError(missing[first] + also + kept, result.files)
+    return result.files
+
+
+def _commit(result, out: RunFolder, staged: dict[str, Path], missing: dict[str, str]
+            ) -> list[Path]:
+    """Replace the folder's run files by the staged ones and summary.json; returns the files
+    written. If not even summary.json can be written, and nothing else was, the previous
+    run's files are left as they are: a folder is one run's, either the old one or this one."""
+    def stage_summary(names: list[str]) -> Path | None:
+        content = {**result.summary(), "files": names, "files_not_written": dict(missing)}
+        try:
+            return out.stage("summary.json", lambda tmp: tmp.write_text(
+                json.dumps(content, indent=2) + "\n"))
+        except OSError as e:
+            missing["summary.json"] = describe_os_error(out.path / "summary.json", e)
+            return None
+
+    summary = stage_summary(list(staged))
+    if summary is None and not staged:
+        return []
+    written = out.replace_files(staged, missing)
+    if summary is not None and len(written) < len(staged):  # a rename failed: say so
+        summary.unlink(missing_ok=True)
+        summary = stage_summary([p.name for p in written])
+    if summary is not None:
+        target = out.path / "summary.json"
+        try:
+            os.replace(summary, target)
+            written.append(target)
+        except OSError as e:
+            summary.unlink(missing_ok=True)
+            missing["summary.json"] = describe_os_error(target, e)
     return written

@@ -257,5 +257,5 @@ def test_an_output_folder_that_cannot_be_made_is_one_line(out):
     assert out in p.stderr and p.stdout == ""
 
 
-def test_the_run_files_are_the_ones_written():
-    assert set(RUN_FILES) == {"result.csv", "summary.json", *FIGURES}
+def test_the_run_files_are_the_ones_a_run_writes():
+    assert RUN_FILES == ("result.csv", "summary.json", *FIGURES)
