@@ -228,6 +228,26 @@ def test_a_full_disk_is_one_line_and_keeps_the_summary(small_disk):
     assert not (out / "result.csv").exists() and leftovers(out) == []
 
 
+def test_a_disk_too_full_for_any_file_leaves_the_earlier_run_as_it_was(small_disk):
+    out = small_disk / "run"
+    earlier_run(out)
+    with RunFolder(out):  # its lock file, made while there is room
+        pass
+    with open(small_disk / "filler", "wb", buffering=0) as filler:
+        try:
+            while True:
+                filler.write(bytes(4096))
+        except OSError as e:
+            assert e.errno == errno.ENOSPC
+    p = cosim(*run_args(out, "--no-plot"))
+    assert p.returncode == 2, p.stderr
+    assert_one_line(p.stderr)
+    assert "(not written either: summary.json)" in p.stderr
+    assert "nothing of this run was written, the folder's files are as they were" in p.stderr
+    assert (out / "summary.json").read_text() == OLD_SUMMARY
+    assert (out / "gap.png").exists() and leftovers(out) == []
+
+
 @pytest.mark.parametrize("code,fix", [(errno.EACCES, "permission denied"),
                                       (errno.EROFS, "read-only"), (errno.ENOSPC, "disk is full"),
                                       (errno.EISDIR, "a folder has that name")])
