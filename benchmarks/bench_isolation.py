@@ -13,9 +13,9 @@ import os
 import statistics
 import time
 
-from cosim.interface import own_plant_interface
-from cosim.isolated import IsolatedPlant
 from cosim.plant import FmuPlant
+from cosim.plant.isolated import IsolatedPlant
+from cosim.plant.roles import own_plant_interface
 from cosim.run import run_on
 from fmu import PAPER, ensure_fmus
 

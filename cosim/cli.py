@@ -145,7 +145,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def _check_plant(args: argparse.Namespace) -> int:
-    from cosim.plant_report import check_plant_command
+    from cosim.plant.report import check_plant_command
 
     return check_plant_command(args.target, args.interface)
 

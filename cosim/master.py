@@ -17,8 +17,8 @@ import numpy as np
 
 from controllers.discrete import DiscreteController
 from cosim.errors import ConfigError, SimulationError
-from cosim.interface import OperatingPoint, PlantInterface
 from cosim.plant import FmuPlant
+from cosim.plant.roles import OperatingPoint, PlantInterface
 from cosim.scenarios import Scenario
 
 COLUMNS = ("time", "gap", "current", "velocity", "voltage", "rail_velocity", "mass",

@@ -18,11 +18,11 @@ from controllers import (
     paper_model,
 )
 from cosim.errors import ConfigError
-from cosim.interface import OperatingPoint, PlantInterface, own_plant_interface
 from cosim.master import Trajectory, simulate
 from cosim.metrics import compute_metrics, table_ii_checks, table_ii_limits
 from cosim.plant import INTERFACES, FmuPlant
-from cosim.plant_map import PlantMap, load_plant_map
+from cosim.plant.map import PlantMap, load_plant_map
+from cosim.plant.roles import OperatingPoint, PlantInterface, own_plant_interface
 from cosim.scenarios import make_scenario
 from fmu.parameters import PAPER, PlantParameters
 
@@ -101,7 +101,7 @@ def open_plant(
         plant = ensure_fmus().fmi2
     plant_interface = plant_interface or own_plant_interface(PAPER)
     if isolate or timeout_s is not None:
-        from cosim.isolated import DEFAULT_TIMEOUT_S, IsolatedPlant
+        from cosim.plant.isolated import DEFAULT_TIMEOUT_S, IsolatedPlant
 
         if timeout_s is not None and not timeout_s > 0:
             raise ConfigError(f"timeout must be positive, got {timeout_s} s")
@@ -183,7 +183,7 @@ def mapped_plant(plant_map: str | Path, plant: str | Path | None = None,
     kind = interface or pm.interface
     source = pm.linear_model
     if source == "auto":
-        from cosim.plant_check import inspect_plant
+        from cosim.plant.check import inspect_plant
 
         has_me = "me" in inspect_plant(pm.fmu, pm.plant, kind).interfaces
         source = "matrices" if pm.matrices is not None else "fmu" if has_me else "analytic"
@@ -191,7 +191,7 @@ def mapped_plant(plant_map: str | Path, plant: str | Path | None = None,
     if source == "matrices":
         model = pm.matrices
     elif source == "fmu":
-        from cosim.linearise import linearise_fmu
+        from cosim.plant.linearise import linearise_fmu
 
         model = linearise_fmu(pm.fmu, pm.plant, mass_kg=design.Ms if pm.plant.mass else None)
     else:

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from controllers import CONTROLLERS
-from cosim.interface import PlantInterface, own_plant_interface
 from cosim.master import COLUMNS, UNITS, time_grid
+from cosim.plant.roles import PlantInterface, own_plant_interface
 from cosim.regress.compare import Tolerance
 from cosim.regress.reference import as_table
 from cosim.regress.tolerances import CLOSED_LOOP, OPEN_LOOP

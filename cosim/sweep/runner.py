@@ -49,7 +49,7 @@ def _plant_path(config: SweepConfig) -> Path:
     if config.run["plant"] is not None:
         return Path(config.run["plant"])
     if config.run["plant_map"] is not None:
-        from cosim.plant_map import load_plant_map
+        from cosim.plant.map import load_plant_map
 
         return load_plant_map(config.run["plant_map"]).fmu
     from fmu import ensure_fmus

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.errors import CosimError
-from cosim.interface import OperatingPoint
+from cosim.plant.roles import OperatingPoint
 from cosim.sweep.table import CHECKS, METRICS
 from fmu.parameters import PAPER
 

@@ -9,10 +9,9 @@ import pytest
 from faults import FAULT_INTERFACE, archives, fault_fmus_in
 from fmpy import extract
 
-from cosim import archive
-from cosim.archive import check_fmu_archive, safe_extract
 from cosim.errors import PlantError
-from cosim.plant import FmuPlant
+from cosim.plant import FmuPlant, archive
+from cosim.plant.archive import check_fmu_archive, safe_extract
 
 
 @pytest.fixture(scope="module")
@@ -125,7 +124,7 @@ def test_fmu_plant_reports_a_truncated_archive_as_plant_error(good, tmp_path):
 @pytest.mark.parametrize("make", ["dotdot_entry", "symlink_entry", "zip_bomb", "entity_expansion"])
 def test_fmu_plant_and_check_plant_refuse_a_hostile_archive_before_extracting(good, tmp_path,
                                                                               make):
-    from cosim.plant_check import inspect_plant
+    from cosim.plant.check import inspect_plant
 
     maker = getattr(archives, make)
     bad = maker(good, tmp_path / "Hostile.fmu")

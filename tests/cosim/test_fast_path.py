@@ -14,9 +14,9 @@ from faults import FAULT_INTERFACE, fault_fmus_in, fault_parameters
 
 from controllers import design_controller, paper_model
 from cosim.errors import ConfigError, SimulationError
-from cosim.interface import own_plant_interface
 from cosim.master import COLUMNS, simulate
 from cosim.plant import FmuPlant
+from cosim.plant.roles import own_plant_interface
 from cosim.scenarios import make_scenario
 from fmu.parameters import PAPER
 

@@ -14,9 +14,9 @@ from hypothesis import strategies as st
 from plant_maps import project_map
 
 from cosim.cli import main
-from cosim.interface import own_plant_interface
-from cosim.isolated import IsolatedPlant
 from cosim.plant import FmuPlant
+from cosim.plant.isolated import IsolatedPlant
+from cosim.plant.roles import own_plant_interface
 from cosim.run import run_on
 from fmu.parameters import PAPER
 

@@ -11,9 +11,9 @@ import pytest
 from faults import CRASH_IN_INSTANTIATE, FAULT_INTERFACE, fault_fmus_in, fault_parameters
 
 from cosim.errors import PlantCrashed, PlantError, PlantTimeout, SimulationError
-from cosim.interface import Signal, own_plant_interface
-from cosim.isolated import IsolatedPlant
 from cosim.plant import FmuPlant
+from cosim.plant.isolated import IsolatedPlant
+from cosim.plant.roles import Signal, own_plant_interface
 from cosim.run import run_on
 from fmu.parameters import PAPER
 

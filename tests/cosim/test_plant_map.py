@@ -12,9 +12,9 @@ from plant_maps import project_map
 from controllers import lqr_gain, paper_model
 from cosim import run
 from cosim.errors import ConfigError, PlantError
-from cosim.interface import own_plant_interface
-from cosim.linearise import linearise_fmu
-from cosim.plant_map import load_plant_map
+from cosim.plant.linearise import linearise_fmu
+from cosim.plant.map import load_plant_map
+from cosim.plant.roles import own_plant_interface
 from fmu.parameters import PAPER
 
 THIRD_PARTY = Path(__file__).parent / "third_party"
@@ -235,7 +235,7 @@ def test_third_party_plant_stays_on_its_committed_reference(third_party_map):
 def test_model_exchange_with_event_indicators_is_refused(fmus, tmp_path):
     import zipfile
 
-    from cosim.plant_check import inspect_plant
+    from cosim.plant.check import inspect_plant
 
     evented = tmp_path / "Evented.fmu"
     with zipfile.ZipFile(fmus.fmi2) as src, zipfile.ZipFile(evented, "w") as dst:

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from cosim.cli import main
 from cosim.errors import CosimError
-from cosim.plant_map import load_plant_map
+from cosim.plant.map import load_plant_map
 
 SECTIONS = ["plant", "inputs", "outputs", "operating_point", "parameters", "linear_model",
             "output", "extra"]

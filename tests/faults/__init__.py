@@ -14,7 +14,7 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from cosim.interface import OperatingPoint, PlantInterface, Signal
+from cosim.plant.roles import OperatingPoint, PlantInterface, Signal
 from fmu.builder import _output_to
 
 MODEL_IDENTIFIER = "MaglevFaults"

@@ -4,8 +4,8 @@ Names are resolved to value references once, when the plant is opened; per step 
 sets three inputs, advances, and reads three outputs (all SI, converted with the roles' scales).
 
 Those three calls per step (set, doStep, get) go straight to the FMU's C functions through
-ctypes (cosim.fmi_calls); everything else (instantiate, initialise, reset, Model Exchange) goes
-through FMPy.
+ctypes (cosim.plant.fmi_calls); everything else (instantiate, initialise, reset, Model
+Exchange) goes through FMPy.
 """
 
 from __future__ import annotations
@@ -28,11 +28,11 @@ from fmpy.fmi2 import (
 )
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 
-from cosim.archive import safe_extract
 from cosim.errors import PlantError, SimulationError
-from cosim.fmi_calls import DISCARD, WARNING, RawCalls
-from cosim.interface import PlantInterface, Signal
-from cosim.plant_check import ResolvedRole, inspect_plant
+from cosim.plant.archive import safe_extract
+from cosim.plant.check import ResolvedRole, inspect_plant
+from cosim.plant.fmi_calls import DISCARD, WARNING, RawCalls
+from cosim.plant.roles import PlantInterface, Signal
 
 INTERFACES = ("cs", "me")
 

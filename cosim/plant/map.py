@@ -42,8 +42,8 @@ import numpy as np
 
 from controllers import LinearModel
 from cosim.errors import PlantError
-from cosim.interface import INPUT_ROLES, OUTPUT_ROLES, OperatingPoint, PlantInterface, Signal
-from cosim.plant import INTERFACES
+from cosim.plant.adapter import INTERFACES
+from cosim.plant.roles import INPUT_ROLES, OUTPUT_ROLES, OperatingPoint, PlantInterface, Signal
 from fmu.parameters import PAPER, PlantParameters
 
 LINEAR_MODEL_SOURCES = ("auto", "fmu", "analytic", "matrices")

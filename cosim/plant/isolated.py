@@ -33,8 +33,8 @@ import numpy as np
 
 from cosim import errors
 from cosim.errors import CosimError, PlantCrashed, PlantTimeout
-from cosim.interface import PlantInterface
-from cosim.plant import INTERFACES, FmuLog
+from cosim.plant.adapter import INTERFACES, FmuLog
+from cosim.plant.roles import PlantInterface
 
 DEFAULT_TIMEOUT_S = 10.0
 STARTUP_TIMEOUT_S = 120.0  # a fresh interpreter importing numpy and FMPy, on a busy machine
@@ -294,7 +294,7 @@ def _serve(conn: Connection, fmu_path: str, interface: PlantInterface, kind: str
     """The child's loop: answer requests until close or end-of-file."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the master's to handle
     _die_with_parent()
-    from cosim.plant import FmuPlant
+    from cosim.plant.adapter import FmuPlant
 
     log = _FileLog(log_path)
     plant: FmuPlant | None = None

@@ -5,9 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from cosim.errors import PlantError
-from cosim.interface import own_plant_interface
-from cosim.plant_check import PlantReport, inspect_plant
-from cosim.plant_map import load_plant_map
+from cosim.plant.check import PlantReport, inspect_plant
+from cosim.plant.map import load_plant_map
+from cosim.plant.roles import own_plant_interface
 from fmu.parameters import PAPER
 
 

@@ -13,10 +13,10 @@ from pathlib import Path
 import fmpy
 from fmpy import read_model_description
 
-from cosim.archive import check_archive_safety
 from cosim.errors import PlantError
-from cosim.interface import INPUT_ROLES, OUTPUT_ROLES, PlantInterface
-from cosim.units import role_conversion
+from cosim.plant.archive import check_archive_safety
+from cosim.plant.roles import INPUT_ROLES, OUTPUT_ROLES, PlantInterface
+from cosim.plant.units import role_conversion
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,8 @@ import numpy as np
 
 from controllers import LinearModel
 from cosim.errors import PlantError
-from cosim.interface import PlantInterface
-from cosim.plant import FmuPlant
+from cosim.plant.adapter import FmuPlant
+from cosim.plant.roles import PlantInterface
 
 REL_STEP = 1e-6  # central differences: truncation (h/x)² ≈ 1e-12, rounding ε/h ≈ 1e-10
 EQUILIBRIUM_TOL = 1e-6  # |dx/dt| per nominal state, per second, still called an equilibrium
