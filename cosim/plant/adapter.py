@@ -32,7 +32,7 @@ from cosim.plant.check import inspect_plant
 from cosim.plant.cosimulation import cs_step_values
 from cosim.plant.fmi_calls import WARNING, RawCalls
 from cosim.plant.log import FmiErrors, FmuLog
-from cosim.plant.model_exchange import ModelExchange
+from cosim.plant.model_exchange import EVENT_TOL_S, Event, ModelExchange
 from cosim.plant.ports import Port, parameter_refs
 from cosim.plant.roles import PlantInterface, Signal
 
@@ -49,7 +49,11 @@ class FmuPlant:
         kind: str = "cs",
         rtol: float = 1e-10,
         instance_name: str = "plant",
+        event_tol_s: float = EVENT_TOL_S,
     ) -> None:
+        """kind: "cs" or "me"; rtol and event_tol_s: the Model Exchange integration's
+        relative tolerance and the tolerance of its state-event times (cosim.plant.
+        model_exchange); a CS FMU integrates with its own."""
         self.path = Path(fmu_path)
         self.interface = interface
         self.kind = kind
@@ -97,7 +101,13 @@ class FmuPlant:
                                      and type_.canHandleVariableCommunicationStepSize)
         self._raw = RawCalls(self.fmu, self.is_fmi2, kind == "cs", self._in.vrs,
                               self._out.vrs, redo)
-        self._me = ModelExchange(self) if kind == "me" else None
+        self._me: ModelExchange | None = None
+        if kind == "me":
+            try:
+                self._me = ModelExchange(self, event_tol_s)
+            except BaseException:
+                self.close()  # the instance and extracted files, as for a failed load
+                raise
         # step_values(t_s, step_s, voltage, rail_velocity, mass) -> (gap, current, velocity):
         # `step` on Python floats, in SI, the master's hot path (no array is made; mass is
         # ignored if the plant has no mass input)
@@ -187,8 +197,6 @@ class FmuPlant:
         one instance instead of loading the FMU again."""
         with self._fmi_errors("reset"):
             self.fmu.reset()
-        if self._me is not None:
-            self._me.reset()
         self.log.messages.clear()
 
     def close(self) -> None:
@@ -202,11 +210,19 @@ class FmuPlant:
             pass
         if self._raw.save_state is not None and self._raw.state:
             self._raw.free_state()
+        if self._me is not None:
+            self._me.close()
         try:
             self.fmu.freeInstance()
         except Exception:
             pass
         shutil.rmtree(self._unzipdir, ignore_errors=True)
+
+    @property
+    def events(self) -> list[Event] | None:
+        """The events of this run so far (Model Exchange: located by the master's
+        integration); None for Co-Simulation, whose FMU handles its events unseen."""
+        return self._me.events if self._me is not None else None
 
     def __enter__(self) -> FmuPlant:
         return self

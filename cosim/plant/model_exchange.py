@@ -1,95 +1,236 @@
-"""Model Exchange integration: the FMU's derivatives integrated by FMPy's CVode between
-communication points, the inputs held (zero-order hold)."""
+"""Model Exchange integration by a compiled driver: no Python in the integrator's inner loop.
+
+`me_driver.c` (built on first use by cosim.plant.me_build) receives the FMU's own function
+pointers and its instance and, once per communication step, sets the held inputs, integrates
+to the next communication point and gets the outputs, calling the FMU directly. Python makes
+one ctypes call per step, with every argument made once (as cosim.plant.fmi_calls does for
+Co-Simulation), so a Ctrl-C lands between two steps and the master stops there as in CS.
+
+The integrator is an embedded Dormand–Prince 5(4) pair with step-size control on
+rtol (atol = rtol · the state's nominal value) and its continuous extension, chosen because:
+
+- the master holds its inputs constant over each communication step and changes them at every
+  communication point; a one-step method starts the next step from the new right-hand side
+  with nothing to restart, where a multistep method (CVode's BDF, which FMPy uses) must be
+  reinitialised at every point and rebuild its history and Jacobian from first-order steps;
+- the maglev plants are not stiff at the step sizes used (the coil's L/R and the suspension's
+  modes are milliseconds to seconds), so an explicit method needs no Jacobian;
+- the continuous extension gives the state anywhere inside a step, which is what locating a
+  state event needs, without stepping again.
+
+A stiff FMU (time constants far below the step the accuracy allows) makes it take many small
+steps, or fail with "the integrator cannot meet rtol"; CVode BDF is not offered (run such a
+plant through its Co-Simulation interface, whose own solver the exporting tool chose).
+
+Events are those of the FMI standard (state, time, step events, and an indicator flipped by
+the held inputs at a communication point), each handled inside the communication step with
+the inputs held: see me_driver.c. A state event's time is located to `event_tol_s` (default
+1e-12 s) on the continuous extension, whose own error is that of the integration (rtol).
+Every event's time and causes are kept in `ModelExchange.events`.
+"""
 
 from __future__ import annotations
 
-import numpy as np
-from fmpy.fmi1 import FMICallException
+from collections.abc import Callable
+from ctypes import (
+    CDLL,
+    POINTER,
+    Structure,
+    c_char,
+    c_double,
+    c_int,
+    c_size_t,
+    c_uint32,
+    c_void_p,
+    cast,
+)
+from dataclasses import dataclass
+from functools import partial
 
-from cosim.errors import SimulationError
-from cosim.plant.fmi_calls import WARNING
+from cosim.errors import PlantError, SimulationError
+from cosim.plant.log import call_error
+
+RTOL_DEFAULT = 1e-10
+EVENT_TOL_S = 1e-12
+MAX_EVENTS_PER_STEP = 1000  # more in one communication step: the model chatters
+
+# The FMU functions the driver calls, in the order of its F_* enum.
+FUNCTIONS = {
+    2: ("fmi2SetTime", "fmi2SetContinuousStates", "fmi2GetDerivatives",
+        "fmi2GetEventIndicators", "fmi2GetContinuousStates",
+        "fmi2GetNominalsOfContinuousStates", "fmi2CompletedIntegratorStep",
+        "fmi2EnterEventMode", "fmi2NewDiscreteStates", "fmi2EnterContinuousTimeMode",
+        "fmi2SetReal", "fmi2GetReal"),
+    3: ("fmi3SetTime", "fmi3SetContinuousStates", "fmi3GetContinuousStateDerivatives",
+        "fmi3GetEventIndicators", "fmi3GetContinuousStates",
+        "fmi3GetNominalsOfContinuousStates", "fmi3CompletedIntegratorStep",
+        "fmi3EnterEventMode", "fmi3UpdateDiscreteStates", "fmi3EnterContinuousTimeMode",
+        "fmi3SetFloat64", "fmi3GetFloat64"),
+}
+
+# me_step's results (me_driver.c)
+FMI_ERROR, SOLVER_FAILED, TERMINATED, TOO_MANY_EVENTS = -1, -2, -3, -4
+CAUSES = ((1, "state"), (2, "time"), (4, "step"), (8, "input"))
+
+
+class _Options(Structure):
+    _fields_ = [("fmi_version", c_int), ("needs_completed_integrator_step", c_int),
+                ("nx", c_size_t), ("nz", c_size_t), ("n_in", c_size_t), ("n_out", c_size_t),
+                ("in_vrs", POINTER(c_uint32)), ("out_vrs", POINTER(c_uint32)),
+                ("in_values", POINTER(c_double)), ("out_values", POINTER(c_double)),
+                ("rtol", c_double), ("event_tol", c_double), ("max_events", c_size_t),
+                ("event_times", POINTER(c_double)), ("event_causes", POINTER(c_int))]
+
+
+class _Report(Structure):
+    _fields_ = [("time", c_double), ("failed_call", c_int), ("fmi_status", c_int),
+                ("n_events", c_size_t), ("steps", c_size_t), ("rejected", c_size_t),
+                ("derivatives", c_size_t), ("root_evaluations", c_size_t),
+                ("message", c_char * 256)]
+
+
+@dataclass(frozen=True)
+class Event:
+    """One event instant: its time and why ("state", "time", "step", "input", or several
+    joined by "+" when they coincide)."""
+
+    time_s: float
+    kind: str
+
+
+_library: CDLL | None = None
+
+
+def driver_library() -> CDLL:
+    """The compiled driver, built on first use and loaded once per process."""
+    global _library
+    if _library is None:
+        from cosim.plant.me_build import ensure_driver
+
+        library = CDLL(str(ensure_driver()))
+        library.me_create.restype = c_void_p
+        library.me_create.argtypes = [c_void_p, c_void_p, POINTER(_Options), POINTER(_Report)]
+        library.me_free.restype = None
+        library.me_free.argtypes = [c_void_p]
+        library.me_initialize.restype = c_int
+        library.me_initialize.argtypes = [c_void_p, c_double]
+        _library = library
+    return _library
 
 
 class ModelExchange:
-    """Continuous-time mode of an initialised FMU, advanced one communication step at a time."""
+    """An instantiated ME FMU driven by the compiled driver: `enter_continuous_time` after
+    initialisation, then `step_values` once per communication step, `close` at the end."""
 
-    def __init__(self, plant) -> None:
+    def __init__(self, plant, event_tol_s: float = EVENT_TOL_S) -> None:
         self.plant = plant
-        self._solver = None
-        self._rhs_error: Exception | None = None
+        self.events: list[Event] = []
+        md = plant.model_description
+        version = 2 if plant.is_fmi2 else 3
+        library = driver_library()
+        dll = plant.fmu.dll
+        try:
+            addresses = [cast(getattr(dll, name), c_void_p).value for name in FUNCTIONS[version]]
+        except AttributeError as e:
+            raise PlantError(f"{plant.path.name} does not export {e.args[0].split()[-1]}, "
+                             "which Model Exchange needs: run it with --interface cs") from e
+        self._functions = (c_void_p * len(addresses))(*addresses)
+        raw = plant._raw
+        in_vrs, out_vrs = plant._in.vrs, plant._out.vrs
+        # kept here: the driver holds pointers into all of these
+        self._in_vrs = (c_uint32 * len(in_vrs))(*in_vrs)
+        self._out_vrs = (c_uint32 * len(out_vrs))(*out_vrs)
+        self._event_times = (c_double * MAX_EVENTS_PER_STEP)()
+        self._event_causes = (c_int * MAX_EVENTS_PER_STEP)()
+        self._options = _Options(
+            fmi_version=version,
+            needs_completed_integrator_step=int(md.modelExchange.needsCompletedIntegratorStep),
+            nx=len(md.derivatives), nz=md.numberOfEventIndicators, n_in=raw.n_in,
+            n_out=len(out_vrs), in_vrs=self._in_vrs, out_vrs=self._out_vrs,
+            in_values=cast(raw.in_values, POINTER(c_double)),
+            out_values=cast(raw.out_values, POINTER(c_double)),
+            rtol=plant.rtol, event_tol=event_tol_s, max_events=MAX_EVENTS_PER_STEP,
+            event_times=self._event_times, event_causes=self._event_causes)
+        self.report = _Report()
+        driver = library.me_create(c_void_p(plant.fmu.component), self._functions,
+                                   self._options, self.report)
+        if not driver:
+            raise PlantError(f"out of memory creating the Model Exchange driver for "
+                             f"{plant.path.name}")
+        self._driver = c_void_p(driver)
+        self._library = library
+        self._start, self._end = c_double(), c_double()
+        # no argtypes: the prepared ctypes objects are passed as they are (the cheapest call)
+        step = library.me_step
+        step.restype = c_int
+        self._step = partial(step, self._driver, self._start, self._end)
+        self.step_values = self._step_values()
 
     def enter_continuous_time(self) -> None:
         """After exitInitializationMode: the event iteration, then continuous-time mode."""
-        plant = self.plant
-        fmu = plant.fmu
-        update = fmu.newDiscreteStates if plant.is_fmi2 else fmu.updateDiscreteStates
-        while update()[0]:  # discrete states need another update
-            pass
-        fmu.enterContinuousTimeMode()
-        from fmpy.sundials import CVodeSolver
+        self.events.clear()
+        status = self._library.me_initialize(self._driver, self.plant.time_s)
+        if status < 0:
+            raise self._error(status, "initialisation (event iteration)")
 
-        nx = len(plant.model_description.derivatives)
-        get_dx = fmu.getDerivatives if plant.is_fmi2 else fmu.getContinuousStateDerivatives
-        self._rhs_error = None
-
-        def derivatives(dx, n):
-            try:
-                get_dx(dx, n)
-            except FMICallException as e:  # ctypes would swallow it: keep it, make CVode fail
-                self._rhs_error = e
-                np.ctypeslib.as_array(dx, (n,))[:] = np.nan
-
-        class _NoInput:
-            def apply(self, t):
-                pass
-
-        self._solver = CVodeSolver(
-            nx=nx, nz=0, get_x=fmu.getContinuousStates, set_x=fmu.setContinuousStates,
-            get_dx=derivatives, get_z=lambda z, n: None,
-            get_nominals=fmu.getNominalsOfContinuousStates, set_time=fmu.setTime,
-            input=_NoInput(), startTime=plant.time_s, relativeTolerance=plant.rtol,
-            maxNumSteps=100_000,
-        )
-
-    def step_values(self, t_s: float, step_s: float, voltage: float, rail_velocity: float,
-                    mass: float) -> tuple[float, float, float]:
-        """FmuPlant.step_values: set inputs, integrate over [t, t + h], get outputs."""
-        plant = self.plant
+    def _step_values(self) -> Callable[[float, float, float, float, float],
+                                       tuple[float, float, float]]:
+        """FmuPlant.step_values for Model Exchange: one driver call per communication step."""
+        plant, port_in, port_out = self.plant, self.plant._in, self.plant._out
         raw = plant._raw
-        raw.in_values[0], raw.in_values[1], raw.in_values[2] = plant._in.to_fmu_values(
-            voltage, rail_velocity, mass)
-        status = raw.set_inputs()
-        if status > WARNING:
-            plant._failed(raw.set_name, status, "step", t_s)
+        values, y = raw.in_values, raw.out_values
+        start, end, step = self._start, self._end, self._step
+        after_step = self._after_step
+        convert_in, convert_out = not port_in.identity, not port_out.identity
+
+        def step_values(t_s: float, step_s: float, voltage: float, rail_velocity: float,
+                        mass: float) -> tuple[float, float, float]:
+            if convert_in:
+                voltage, rail_velocity, mass = port_in.to_fmu_values(voltage, rail_velocity,
+                                                                     mass)
+            values[0], values[1], values[2] = voltage, rail_velocity, mass
+            start.value = t_s
+            end.value = t_s + step_s
+            n = step()
+            if n:
+                after_step(n)
+            plant.time_s = end.value
+            if convert_out:
+                return port_out.to_si_values(y)
+            return y[0], y[1], y[2]
+
+        return step_values
+
+    def _after_step(self, n: int) -> None:
+        """The step's events into `events`, or its failure raised."""
+        if n < 0:
+            raise self._error(n, "step (Model Exchange integration)")
+        times, causes = self._event_times, self._event_causes
+        self.events.extend(Event(times[i], _kind(causes[i])) for i in range(n))
+
+    def _error(self, status: int, what: str) -> SimulationError:
+        plant, report = self.plant, self.report
+        name, t_s = plant.path.name, report.time
         plant.time_s = t_s
-        with plant._fmi_errors("step"):
-            self._integrate(t_s, t_s + step_s)
-        plant.time_s = t_s + step_s
-        status = raw.get_outputs()
-        if status > WARNING:
-            plant._failed(raw.get_name, status, "reading outputs", plant.time_s)
-        return plant._out.to_si_values(raw.out_values)
+        if status == FMI_ERROR:
+            function = FUNCTIONS[2 if plant.is_fmi2 else 3][report.failed_call]
+            return call_error(name, function, what, t_s, plant.log)
+        if status == TERMINATED:
+            message = (f"{name} asked to terminate the simulation (terminateSimulation) at "
+                       f"t = {t_s:.6g} s")
+        elif status == TOO_MANY_EVENTS:
+            message = (f"{name}: more than {MAX_EVENTS_PER_STEP} events in one communication "
+                       f"step at t = {t_s:.6g} s: the model chatters between modes (check its "
+                       "event logic, or run it with --interface cs)")
+        else:
+            message = f"{name}: {report.message.decode(errors='replace')}"
+        return SimulationError(message + plant.log.quoted(), t_s)
 
-    def _integrate(self, t_s: float, t_next: float) -> None:
-        plant = self.plant
-        # Inputs jump at every communication point (zero-order hold), so restart the solver
-        # there instead of letting its history straddle the discontinuity.
-        self._solver.reset(t_s)
-        try:
-            self._solver.step(t_s, t_next)
-        except RuntimeError as e:
-            if self._rhs_error is not None:
-                raise self._rhs_error from e
-            raise SimulationError(
-                f"the ODE solver failed at t = {t_s:.6g} s on {plant.path.name}: {e}", t_s
-            ) from e
-        plant.fmu.setTime(t_next)
-        enter_event_mode, terminate = plant.fmu.completedIntegratorStep()
-        if terminate or enter_event_mode:  # no events were declared (plant_check refuses them)
-            raise SimulationError(
-                f"{plant.path.name} asked to {'terminate' if terminate else 'enter event mode'}"
-                f" at t = {t_next:.6g} s; the master's Model Exchange integration handles no "
-                "events: run it with --interface cs" + plant.log.quoted(), t_next)
+    def close(self) -> None:
+        if self._driver:
+            self._library.me_free(self._driver)
+            self._driver = c_void_p()
 
-    def reset(self) -> None:
-        self._solver = None
+
+def _kind(causes: int) -> str:
+    return "+".join(name for bit, name in CAUSES if causes & bit)

@@ -1,0 +1,110 @@
+"""Building the Model Exchange driver (`me_driver.c`) into a shared library, once, cached.
+
+The driver is compiled by CMake (the `cmake` the project installs from PyPI, or one on PATH)
+with the FMI headers that FMPy ships, the first time a Model Exchange plant is opened, and
+rebuilt only when the source or those headers are newer than the cached library. A build is
+made in a temporary folder and moved into the cache in one rename, so that processes starting
+at the same time (a sweep's workers) never load a half-written library.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+from cosim.errors import PlantError
+
+SOURCE = Path(__file__).with_name("me_driver.c")
+FMI_HEADERS = ("fmi2FunctionTypes.h", "fmi2TypesPlatform.h", "fmi3FunctionTypes.h",
+               "fmi3PlatformTypes.h")
+LIBRARY_NAME = "me_driver"
+
+CMAKE_LISTS = f"""cmake_minimum_required(VERSION 3.16)
+project({LIBRARY_NAME} C)
+add_library({LIBRARY_NAME} SHARED me_driver.c)
+set_target_properties({LIBRARY_NAME} PROPERTIES PREFIX "" C_STANDARD 99
+                      C_VISIBILITY_PRESET hidden)
+if(NOT WIN32)
+  target_link_libraries({LIBRARY_NAME} m)
+endif()
+"""
+
+
+def cache_dir() -> Path:
+    """Where the built driver is kept: beside the plant FMUs, in fmu/build/."""
+    from fmu.builder import BUILD_DIR
+
+    return BUILD_DIR / "me-driver"
+
+
+def _headers() -> list[Path]:
+    import fmpy
+
+    folder = Path(fmpy.__file__).parent / "c-code"
+    return [folder / name for name in FMI_HEADERS]
+
+
+def library_path() -> Path:
+    import fmpy
+
+    return cache_dir() / f"{LIBRARY_NAME}{fmpy.sharedLibraryExtension}"
+
+
+def ensure_driver() -> Path:
+    """The driver library, built if it is missing or older than its source or headers."""
+    library = library_path()
+    newest = max(p.stat().st_mtime for p in (SOURCE, *_headers()))
+    if library.is_file() and library.stat().st_mtime >= newest:
+        return library
+    return build_driver(library)
+
+
+def _cmake() -> str:
+    found = shutil.which("cmake")
+    if found:
+        return found
+    try:  # the PyPI cmake, in a virtual environment that is not activated
+        import cmake
+
+        candidate = Path(cmake.CMAKE_BIN_DIR) / ("cmake.exe" if os.name == "nt" else "cmake")
+        if candidate.is_file():
+            return str(candidate)
+    except ImportError:
+        pass
+    raise PlantError("cmake was not found: install it (pip install cmake) to build the Model "
+                     "Exchange driver, or run the plant with --interface cs")
+
+
+def build_driver(target: Path) -> Path:
+    """Compile me_driver.c into `target` (Release); PlantError with the build's output if it
+    fails."""
+    cmake = _cmake()
+    with tempfile.TemporaryDirectory(prefix="maglev-me-driver-") as tmp:
+        source, build = Path(tmp) / "source", Path(tmp) / "build"
+        source.mkdir()
+        shutil.copy2(SOURCE, source / SOURCE.name)
+        for header in _headers():
+            shutil.copy2(header, source / header.name)
+        (source / "CMakeLists.txt").write_text(CMAKE_LISTS)
+        for command in ([cmake, "-S", str(source), "-B", str(build),
+                         "-DCMAKE_BUILD_TYPE=Release"],
+                        [cmake, "--build", str(build), "--config", "Release"]):
+            done = subprocess.run(command, capture_output=True, text=True)
+            if done.returncode != 0:
+                tail = "\n".join((done.stdout + done.stderr).splitlines()[-30:])
+                raise PlantError(
+                    f"building the Model Exchange driver ({SOURCE}) failed: check that a C "
+                    "compiler (e.g. gcc) is installed, or run the plant with --interface cs. "
+                    f"Last lines of the build output:\n{tail}")
+        built = next((p for p in build.rglob(target.name) if p.is_file()), None)
+        if built is None:
+            raise PlantError(f"building the Model Exchange driver made no {target.name} in "
+                             f"{build}: report this with your platform and CMake version")
+        target.parent.mkdir(parents=True, exist_ok=True)
+        partial = target.with_name(f"{target.name}.{os.getpid()}.tmp")
+        shutil.copy2(built, partial)
+        os.replace(partial, target)  # one rename: another process sees all of it or none
+    return target
