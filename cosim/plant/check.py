@@ -106,11 +106,6 @@ def inspect_plant(fmu: str | Path, interface: PlantInterface, kind: str) -> Plan
         binary = _binary_problem(fmu, md, kind)
         if binary:
             report.problems.append(binary)
-    if kind == "me" and md.numberOfEventIndicators:
-        report.problems.append(
-            f"{fmu.name} has {md.numberOfEventIndicators} event indicator(s); the master's "
-            "Model Exchange integration handles no events, so it would integrate it wrongly: "
-            "run it with --interface cs" + ("" if md.coSimulation else " (export a CS FMU)"))
     variables = {v.name: v for v in md.modelVariables}
     units = {u.name: u for u in md.unitDefinitions}
     signals = {**interface.inputs(), **interface.outputs()}

@@ -202,11 +202,13 @@ class ModelExchange:
         return step_values
 
     def _after_step(self, n: int) -> None:
-        """The step's events into `events`, or its failure raised."""
+        """The step's events into `events`, then its failure raised if it failed (the events
+        before the failure, the one that asked to terminate say, did happen)."""
+        times, causes = self._event_times, self._event_causes
+        self.events.extend(Event(times[i], _kind(causes[i]))
+                           for i in range(self.report.n_events))
         if n < 0:
             raise self._error(n, "step (Model Exchange integration)")
-        times, causes = self._event_times, self._event_causes
-        self.events.extend(Event(times[i], _kind(causes[i])) for i in range(n))
 
     def _error(self, status: int, what: str) -> SimulationError:
         plant, report = self.plant, self.report
