@@ -11,6 +11,7 @@ from controllers import CONTROLLERS
 from cosim.arguments import positive_float, positive_int
 from cosim.errors import ConfigError, CosimError
 from cosim.plant import INTERFACES
+from cosim.plant.model_exchange import EVENT_TOL_S
 from cosim.regress import cli as regress_cli
 from cosim.scenarios import SCENARIOS, MassRamp, RandomTrack, Track
 from cosim.sweep import cli as sweep_cli
@@ -65,6 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--stop", type=float, default=5.0, metavar="T", help="stop time [s]")
     run.add_argument("--rtol", type=positive_float, default=1e-10,
                      help="relative tolerance of the ME solver (default 1e-10)")
+    run.add_argument("--event-tol", type=positive_float, default=EVENT_TOL_S, metavar="S",
+                     help=f"ME: state events located to this [s] (default {EVENT_TOL_S:g})")
     run.add_argument("--voltage-limit", action="store_true",
                      help="clip |V_coil - Vo| to Table II's 3·Io·Rc")
     run.add_argument("--observer-gain", type=positive_float, default=15.0, metavar="L",
@@ -115,7 +118,8 @@ def _run(args: argparse.Namespace) -> int:
                  rtol=args.rtol, voltage_limit=args.voltage_limit,
                  observer_gain=args.observer_gain, integral_weight=args.integral_weight,
                  scenario_options=_scenario_options(args), out_dir=out, plot=not args.no_plot,
-                 isolate=args.isolate, timeout_s=args.timeout, record_every=args.record_every)
+                 isolate=args.isolate, timeout_s=args.timeout, record_every=args.record_every,
+                 event_tol_s=args.event_tol)
     m = result.metrics
     checks = "; ".join(f"{k} {'pass' if c['pass'] else 'FAIL'}" for k, c in result.table_ii.items())
     print(f"{result.status}: peak gap deviation {m['peak_gap_dev_m'] * 1e3:.3f} mm, "
@@ -125,6 +129,8 @@ def _run(args: argparse.Namespace) -> int:
     print(f"Table II: {checks}")
     if result.trajectory.limited_steps:
         print(f"voltage limit active in {result.trajectory.limited_steps} steps")
+    if result.events is not None:
+        print(_events_line(result.events))
     print(f"wrote {out}/")
     if result.status == "interrupted":
         print(f"maglev-cosim run: {result.message}; the rows reached are in {out}/",
@@ -134,6 +140,15 @@ def _run(args: argparse.Namespace) -> int:
         print(f"error: {result.message}", file=sys.stderr)
         return 1
     return 0
+
+
+def _events_line(events: list) -> str:
+    """How many events the ME integration met, by kind (summary.json has their times)."""
+    kinds: dict[str, int] = {}
+    for e in events:
+        kinds[e.kind] = kinds.get(e.kind, 0) + 1
+    detail = ", ".join(f"{n} {kind}" for kind, n in kinds.items())
+    return f"events: {len(events)}" + (f" ({detail})" if detail else "")
 
 
 def _reproduce(args: argparse.Namespace) -> int:

@@ -22,6 +22,7 @@ from cosim.master import Trajectory, simulate
 from cosim.metrics import compute_metrics, table_ii_checks, table_ii_limits
 from cosim.plant import INTERFACES, FmuPlant
 from cosim.plant.map import PlantMap, load_plant_map
+from cosim.plant.model_exchange import EVENT_TOL_S
 from cosim.plant.roles import OperatingPoint, PlantInterface, own_plant_interface
 from cosim.scenarios import make_scenario
 from fmu.parameters import PAPER, PlantParameters
@@ -39,6 +40,7 @@ class RunResult:
     status: str
     message: str = ""
     files: list[Path] = field(default_factory=list)
+    events: list | None = None  # Model Exchange: the plant's events (cosim.plant.model_exchange)
 
     @property
     def ok(self) -> bool:
@@ -53,7 +55,17 @@ class RunResult:
             "actuator_limited_steps": self.trajectory.limited_steps,
             "gains": self.gains,
             "options": self.config,
+            "events": _events_summary(self.events),
         }
+
+
+def _events_summary(events: list | None) -> dict | None:
+    """The events the plant met up to where the run stopped; None where they are not seen
+    (a CS FMU handles its own; an isolated plant does not report them)."""
+    if events is None:
+        return None
+    return {"count": len(events), "times_s": [e.time_s for e in events],
+            "kinds": [e.kind for e in events]}
 
 
 def _display_path(path: Path) -> str:
@@ -84,7 +96,7 @@ def _design(name: str, model: LinearModel, step_s: float, **options) -> Discrete
 def open_plant(
     plant: str | Path | None = None, interface: str = "cs", rtol: float = 1e-10,
     plant_interface: PlantInterface | None = None, instance_name: str = "plant",
-    isolate: bool = False, timeout_s: float | None = None,
+    isolate: bool = False, timeout_s: float | None = None, event_tol_s: float = EVENT_TOL_S,
 ) -> FmuPlant:
     """The plant FMU (default: the project's own, FMI 2), ready for `run_on`.
 
@@ -95,6 +107,8 @@ def open_plant(
         raise ConfigError(f"unknown interface {interface!r}: choose one of {', '.join(INTERFACES)}")
     if not 0 < rtol < 1:
         raise ConfigError(f"relative tolerance must be in (0, 1), got {rtol}")
+    if not 0 < event_tol_s < 1:
+        raise ConfigError(f"event tolerance must be in (0, 1) s, got {event_tol_s}")
     if plant is None:
         from fmu import ensure_fmus
 
@@ -106,9 +120,10 @@ def open_plant(
         if timeout_s is not None and not timeout_s > 0:
             raise ConfigError(f"timeout must be positive, got {timeout_s} s")
         return IsolatedPlant(plant, plant_interface, kind=interface, rtol=rtol,
-                             instance_name=instance_name, timeout_s=timeout_s or DEFAULT_TIMEOUT_S)
+                             instance_name=instance_name, timeout_s=timeout_s or DEFAULT_TIMEOUT_S,
+                             event_tol_s=event_tol_s)
     return FmuPlant(plant, plant_interface, kind=interface, rtol=rtol,
-                    instance_name=instance_name)
+                    instance_name=instance_name, event_tol_s=event_tol_s)
 
 
 def run_on(
@@ -159,6 +174,7 @@ def run_on(
         "scenario": sc.describe(), "step_s": step_s, "start_s": start_s, "stop_s": stop_s,
         # the master's rtol drives CVode (ME); a CS FMU integrates with its own tolerances
         "rtol": plant.rtol if plant.kind == "me" else None,
+        "event_tol_s": plant.event_tol_s if plant.kind == "me" else None,
         "voltage_limit_V": ctrl.u_limit_V, "linear_model": model.source,
         "design_parameters": params.as_dict(), "plant_parameters": plant_parameters or {},
     }
@@ -173,7 +189,13 @@ def run_on(
     return RunResult(
         trajectory=traj, metrics=metrics, table_ii=checks,
         gains=ctrl.gains, config=config, status=traj.status, message=traj.message,
+        events=_copy(getattr(plant, "events", None)),
     )
+
+
+def _copy(events: list | None) -> list | None:
+    """The plant's list is its own, cleared at its next start (a sweep reuses the plant)."""
+    return None if events is None else list(events)
 
 
 def mapped_plant(plant_map: str | Path, plant: str | Path | None = None,
@@ -210,6 +232,7 @@ def run(
     plant_map: str | Path | None = None,
     isolate: bool | None = None,
     timeout_s: float | None = None,
+    event_tol_s: float = EVENT_TOL_S,
     **options,
 ) -> RunResult:
     """Run one closed-loop co-simulation and, with out_dir, write its files there.
@@ -218,7 +241,9 @@ def run(
     plant_map: a TOML plant map (see cosim.plant_map) for an FMU with other names, units or
     conventions; `plant` then overrides the map's FMU. The gains come from the mapped plant's
     own linear model.
-    interface: "cs" (Co-Simulation, default) or "me" (Model Exchange, CVode at rtol).
+    interface: "cs" (Co-Simulation, default) or "me" (Model Exchange: the compiled
+    Dormand-Prince driver at rtol, state events located to event_tol_s; see
+    cosim.plant.model_exchange).
     options: those of `run_on` (controller, scenario, step_s, stop_s, start_s, voltage_limit
     — clip |V_coil − Vo| to Table II's 3·Io·Rc —, observer_gain, integral_weight,
     scenario_options, plant_parameters).
@@ -230,10 +255,11 @@ def run(
         options = {"model": model, "design_parameters": pm.design_parameters(), **options}
         opened = open_plant(pm.fmu, kind, rtol, plant_interface=pm.plant,
                             isolate=pm.isolate if isolate is None else isolate,
-                            timeout_s=timeout_s if timeout_s is not None else pm.timeout_s)
+                            timeout_s=timeout_s if timeout_s is not None else pm.timeout_s,
+                            event_tol_s=event_tol_s)
     else:
         opened = open_plant(plant, interface or "cs", rtol, isolate=bool(isolate),
-                            timeout_s=timeout_s)
+                            timeout_s=timeout_s, event_tol_s=event_tol_s)
     with opened as p:
         result = run_on(p, **options)
     if plant_map is not None:

@@ -58,6 +58,7 @@ class FmuPlant:
         self.interface = interface
         self.kind = kind
         self.rtol = rtol
+        self.event_tol_s = event_tol_s
         self.log = FmuLog()
         if kind not in INTERFACES:
             raise PlantError(f"unknown interface {kind!r}: use one of {', '.join(INTERFACES)}")

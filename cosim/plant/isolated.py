@@ -34,6 +34,7 @@ import numpy as np
 from cosim import errors
 from cosim.errors import CosimError, PlantCrashed, PlantTimeout
 from cosim.plant.adapter import INTERFACES, FmuLog
+from cosim.plant.model_exchange import EVENT_TOL_S
 from cosim.plant.roles import PlantInterface
 
 DEFAULT_TIMEOUT_S = 10.0
@@ -61,11 +62,13 @@ class IsolatedPlant:
         rtol: float = 1e-10,
         instance_name: str = "plant",
         timeout_s: float = DEFAULT_TIMEOUT_S,
+        event_tol_s: float = EVENT_TOL_S,
     ) -> None:
         self.path = Path(fmu_path)
         self.interface = interface
         self.kind = kind
         self.rtol = rtol
+        self.event_tol_s = event_tol_s
         self.timeout_s = timeout_s
         self.time_s = float("nan")
         self._stopped: str | None = None  # why the child is gone, once it is
@@ -81,7 +84,8 @@ class IsolatedPlant:
         self._conn, child_end = ctx.Pipe(duplex=True)
         self._process = ctx.Process(
             target=_serve, name=f"plant {self.path.name}", daemon=True,
-            args=(child_end, str(self.path), interface, kind, rtol, instance_name, log_path))
+            args=(child_end, str(self.path), interface, kind, rtol, instance_name, log_path,
+                  event_tol_s))
         self._process.start()
         child_end.close()  # so that the child's death reads as end-of-file here
         self._finalizer = weakref.finalize(self, _stop, self._process, self._conn,
@@ -290,7 +294,7 @@ def _die_with_parent() -> None:
 
 
 def _serve(conn: Connection, fmu_path: str, interface: PlantInterface, kind: str, rtol: float,
-           instance_name: str, log_path: str) -> None:
+           instance_name: str, log_path: str, event_tol_s: float) -> None:
     """The child's loop: answer requests until close or end-of-file."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the master's to handle
     _die_with_parent()
@@ -315,7 +319,7 @@ def _serve(conn: Connection, fmu_path: str, interface: PlantInterface, kind: str
                 reply = plant.step(float(values[0]), float(values[1]), inputs).tobytes()
             elif op == _LOAD:
                 plant = FmuPlant(fmu_path, interface, kind=kind, rtol=rtol,
-                                 instance_name=instance_name)
+                                 instance_name=instance_name, event_tol_s=event_tol_s)
                 log.messages[:0] = plant.log.messages  # anything logged while instantiating
                 plant.log = log
                 reply = json.dumps({"fmi_version": plant.fmi_version}).encode()

@@ -2,6 +2,14 @@
 
 from __future__ import annotations
 
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import numpy as np
 import pytest
 from bouncing_ball import BALL_INTERFACE, ball_fmus_in, bounce_times
@@ -11,6 +19,7 @@ from cosim.plant import FmuPlant
 from cosim.plant.check import inspect_plant
 
 STEP_S = 1e-3
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -175,3 +184,52 @@ def test_a_driver_that_does_not_compile_is_a_plant_error(tmp_path, monkeypatch):
     with pytest.raises(PlantError, match="building the Model Exchange driver .* failed"):
         me_build.ensure_driver()
     assert not (tmp_path / "cache").exists()  # nothing half-built left to be loaded
+
+
+# -- the command line, as a user runs it (a subprocess, so that a traceback would show) -------
+
+def cli(*args: str, **popen) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    # a shell starts background jobs with SIGINT ignored, and Python keeps an inherited
+    # SIG_IGN: give the child the default, as a terminal would
+    return subprocess.Popen([sys.executable, "-m", "cosim", *args], env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+                            **popen)
+
+
+def test_ctrl_c_during_an_me_run_stops_it_as_in_cs_every_time(tmp_path):
+    # 20 000 s at 1 ms: far longer than any machine takes to get to the SIGINT (the CLI's
+    # startup, then ~1 s of stepping), recorded every 1000th step to keep the files small
+    for trial in range(3):
+        out = tmp_path / f"run{trial}"
+        run = cli("run", "--interface", "me", "--stop", "20000", "--record-every", "1000",
+                  "--no-plot", "--out", str(out))
+        deadline = time.monotonic() + 60
+        while not out.exists() and time.monotonic() < deadline:  # made just before the run
+            time.sleep(0.05)
+        time.sleep(1.0)
+        run.send_signal(signal.SIGINT)
+        stdout, stderr = run.communicate(timeout=60)
+        assert run.returncode == 130, stderr
+        assert "Traceback" not in stderr and "Exception ignored" not in stderr, stderr
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["status"] == "interrupted" and "interrupted by the user" in stderr
+        rows = np.loadtxt(out / "result.csv", delimiter=",", skiprows=1, ndmin=2)
+        assert 1 <= len(rows) < 20001 and rows[-1, 0] < 20000
+        assert np.all(np.isfinite(rows[:, 1]))  # every row kept is a row reached
+
+
+def test_run_prints_and_writes_the_events_of_an_me_run_only(tmp_path):
+    for interface, line, events in (("me", "events: 0", {"count": 0, "times_s": [],
+                                                          "kinds": []}),
+                                    ("cs", None, None)):
+        out = tmp_path / interface
+        run = cli("run", "--interface", interface, "--stop", "0.2", "--no-plot",
+                  "--out", str(out))
+        stdout, stderr = run.communicate(timeout=120)
+        assert run.returncode == 0, stderr
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["events"] == events
+        assert (line in stdout.splitlines()) if line else "events" not in stdout
+        assert summary["options"]["event_tol_s"] == (1e-12 if interface == "me" else None)
