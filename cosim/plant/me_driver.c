@@ -490,13 +490,14 @@ static int integrate(Driver *d, double t_stop, int *causes) {
         d->fsal_valid = 1;
     }
     if (!(d->h > 0) && (r = initial_step(d, t_stop - d->t, &d->h)) < 0) return r;
+    if (!(d->h > 0) || !isfinite(d->h)) d->h = t_stop - d->t; /* f(t, x) was not finite */
+    double err = 0; /* of the last attempt: NaN or infinite if its stages were */
     for (long n = 0; t_stop - d->t > same_time(t_stop); n++) {
         /* stretch the last step by up to 1 % rather than leave a sliver before t_stop */
         const int last = d->t + 1.01 * d->h >= t_stop;
         const double h = last ? t_stop - d->t : d->h, t_new = last ? t_stop : d->t + h;
-        double err;
         if ((r = attempt(d, h, t_new, &err)) < 0) return r;
-        if (err > 1) {
+        if (!(err <= 1)) { /* NaN included: a step with non-finite stages is never taken */
             rep->rejected++;
             d->h = h * (isfinite(err) ? fmax(0.2, 0.9 * pow(err, -0.2)) : 0.25);
         } else {
@@ -540,9 +541,19 @@ static int integrate(Driver *d, double t_stop, int *causes) {
             if (*causes) return 0;
         }
         if (d->h < 1e-14 * fmax(1, fabs(d->t)) || n >= MAX_STEPS_PER_CALL) {
-            snprintf(rep->message, sizeof(rep->message),
-                     "the integrator cannot meet rtol = %g at t = %.9g s (step size %g s after "
-                     "%ld steps)", d->o.rtol, d->t, d->h, n);
+            if (isnan(err))
+                snprintf(rep->message, sizeof(rep->message),
+                         "the FMU's derivatives are not finite (NaN) from t = %.9g s on, even "
+                         "over a step of %g s", d->t, h);
+            else if (isinf(err))
+                snprintf(rep->message, sizeof(rep->message),
+                         "the FMU discarded every step from t = %.9g s (or its derivatives are "
+                         "infinite), down to a step of %g s", d->t, h);
+            else
+                snprintf(rep->message, sizeof(rep->message),
+                         "the integrator cannot meet rtol = %g at t = %.9g s (step size %g s "
+                         "after %ld steps): loosen --rtol, or the plant is stiff: run it with "
+                         "--interface cs", d->o.rtol, d->t, d->h, n);
             rep->time = d->t;
             return ME_SOLVER_FAILED;
         }

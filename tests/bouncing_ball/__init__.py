@@ -53,6 +53,7 @@ _VARIABLES = (
     ("z0", 17, "local", "continuous", None),
     ("z1", 18, "local", "continuous", None),
     ("fail_at", 19, "parameter", "fixed", -1.0),
+    ("nan_at", 20, "parameter", "fixed", -1.0),
 )
 _DERIVATIVE_OF = {"der(h)": 1, "der(v)": 3}
 _WRITTEN_HERE = {  # FMI functions bouncing_ball.c defines; every other one gets a stub

@@ -12,6 +12,7 @@
  *   t_terminate >= 0  a time event at t_terminate asks to terminate the simulation
  *   v_min             a bounce slower than this leaves the ball at rest (no Zeno chattering)
  *   fail_at >= 0      from this time on, the derivatives are refused with Error
+ *   nan_at >= 0       from this time on, the acceleration is NaN
  *
  * Outputs h, v and bounces (the number of bounces, a discrete-time Real). The FMI version is
  * FMI_VERSION (2 or 3), defined by the file that includes this one along with stubs returning
@@ -24,7 +25,7 @@
 
 enum { vr_time, vr_h, vr_der_h, vr_v, vr_der_v, vr_a, vr_u2, vr_bounces, vr_g, vr_e, vr_t_kick,
        vr_kick, vr_threshold, vr_thrust, vr_step_event_at, vr_t_terminate, vr_v_min, vr_z0,
-       vr_z1, vr_fail_at, N_VARIABLES };
+       vr_z1, vr_fail_at, vr_nan_at, N_VARIABLES };
 
 typedef struct {
     double r[N_VARIABLES];
@@ -38,12 +39,15 @@ typedef struct {
 static const double START[N_VARIABLES] = {
     [vr_h] = 1.0,       [vr_g] = 9.81,        [vr_e] = 0.7,           [vr_t_kick] = -1,
     [vr_threshold] = 1e300, [vr_step_event_at] = -1, [vr_t_terminate] = -1, [vr_v_min] = 1e-3,
-    [vr_fail_at] = -1};
+    [vr_fail_at] = -1, [vr_nan_at] = -1};
+
+static int time_reached(const Ball *b, double at);
 
 static void calculate(Ball *b) {
     double *r = b->r;
     r[vr_der_h] = b->resting ? 0 : r[vr_v];
     r[vr_der_v] = b->resting ? 0 : -r[vr_g] + r[vr_a] + (b->thrusting ? r[vr_thrust] : 0);
+    if (time_reached(b, r[vr_nan_at])) r[vr_der_v] = NAN;
     r[vr_z0] = r[vr_h];
     r[vr_z1] = r[vr_a] - r[vr_threshold];
 }

@@ -122,6 +122,14 @@ def test_an_fmi_error_inside_the_integration_names_the_call_and_the_time(balls, 
     assert failed.value.time_s == pytest.approx(0.049, abs=1e-12) and "t = 0.049 s" in message
 
 
+def test_non_finite_derivatives_stop_the_run_instead_of_being_integrated(balls):
+    # a NaN error norm compares false with everything: it must reject the step, not pass
+    with pytest.raises(SimulationError, match="not finite") as failed:
+        run_ball(balls.fmi2, 200, {"nan_at": 0.0505})
+    # the steps shrink until they end where the NaN starts: the plant is good up to there
+    assert failed.value.time_s == pytest.approx(0.0505, abs=1e-9)
+
+
 def test_steps_must_follow_each_other(balls):
     with FmuPlant(balls.fmi2, BALL_INTERFACE, kind="me") as plant:
         plant.start(0.0, np.zeros(2))
