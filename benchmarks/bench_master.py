@@ -268,25 +268,35 @@ def print_loop_table(per_step: dict[str, list[float]]) -> None:
 
 
 def real_time_factors(paths: FmuPaths, repetitions: int, stop_s: float) -> None:
-    print("| plant | per step [µs], median | real-time factor (simulated s / wall s) |")
-    print("|---|---|---|")
+    """CS against ME (the compiled Dormand-Prince driver, cosim.plant.model_exchange) at the
+    default rtol, the runs of each FMI version interleaved; the target is ME ≤ 3 × CS."""
+    print("| plant | per step [µs], median | min – max [µs] | real-time factor "
+          "(simulated s / wall s) |")
+    print("|---|---|---|---|")
     scenario = make_scenario("track", nominal_mass_kg=PAPER.Ms)
     ctrl = design_controller("dobc", paper_model(PAPER), STEP_S)
-    for label, path, kind, stop, reps in (
-            ("FMI 2 CS", paths.fmi2, "cs", stop_s, repetitions),
-            ("FMI 3 CS", paths.fmi3, "cs", stop_s, repetitions),
-            ("FMI 2 ME (CVode)", paths.fmi2, "me", min(stop_s, 1.0), max(3, repetitions // 3)),
-            ("FMI 3 ME (CVode)", paths.fmi3, "me", min(stop_s, 1.0), max(3, repetitions // 3))):
-        with open_plant(path, kind) as plant:
-            times = []
-            for _ in range(reps):
-                plant.reset()
-                t0 = time.perf_counter()
-                traj = simulate(plant, ctrl, scenario, 0.0, stop, STEP_S)
-                times.append(time.perf_counter() - t0)
-                assert traj.status == "completed", traj.message
-        wall = statistics.median(times)
-        print(f"| {label} | {us(wall / round(stop / STEP_S))} | {stop / wall:.0f} |")
+    steps = round(stop_s / STEP_S)
+    per_step: dict[str, list[float]] = {}
+    for version, path in ((2, paths.fmi2), (3, paths.fmi3)):
+        labels = {"cs": f"FMI {version} CS", "me": f"FMI {version} ME (compiled dopri5)"}
+        with open_plant(path, "cs") as cs, open_plant(path, "me") as me:
+            for _ in range(repetitions):
+                for kind, plant in (("cs", cs), ("me", me)):
+                    plant.reset()
+                    t0 = time.perf_counter()
+                    traj = simulate(plant, ctrl, scenario, 0.0, stop_s, STEP_S)
+                    per_step.setdefault(labels[kind], []).append(
+                        (time.perf_counter() - t0) / steps)
+                    assert traj.status == "completed", traj.message
+    for label, values in per_step.items():
+        m = statistics.median(values)
+        print(f"| {label} | {us(m)} | {us(min(values))} – {us(max(values))} | "
+              f"{STEP_S / m:.0f} |")
+    print()
+    for version in (2, 3):
+        me = statistics.median(per_step[f"FMI {version} ME (compiled dopri5)"])
+        cs = statistics.median(per_step[f"FMI {version} CS"])
+        print(f"- FMI {version}: ME / CS per step = {me / cs:.2f} (medians; target ≤ 3)")
 
 
 def load_versus_reset(path: Path, repetitions: int) -> None:
@@ -399,7 +409,7 @@ def main(argv: list[str] | None = None) -> None:
     print()
     time_loops(case, 1)  # warm-up
     print_loop_table(time_loops(case, reps))
-    print("\nReal-time factor of the closed loop (ME: 1 s of the run)\n")
+    print("\nReal-time factor of the closed loop, CS against ME\n")
     real_time_factors(paths, max(3, reps // 3), STOP_S)
     print("\nFMU load + instantiate against reuse with reset\n")
     load_versus_reset(paths.fmi2, 5 if args.quick else 10)
