@@ -100,7 +100,7 @@ def open_plant(
 ) -> FmuPlant:
     """The plant FMU (default: the project's own, FMI 2), ready for `run_on`.
 
-    isolate: run the FMU in a child process (cosim.isolated), so that a crash or hang in it
+    isolate: run the FMU in a child process (cosim.plant.isolated), so that a crash or hang in it
     becomes PlantCrashed / PlantTimeout (after timeout_s per call) instead of killing the master.
     """
     if interface not in INTERFACES:
@@ -238,7 +238,7 @@ def run(
     """Run one closed-loop co-simulation and, with out_dir, write its files there.
 
     plant: an FMU with the project's interface; default, the project's own (FMI 2) FMU.
-    plant_map: a TOML plant map (see cosim.plant_map) for an FMU with other names, units or
+    plant_map: a TOML plant map (see cosim.plant.map) for an FMU with other names, units or
     conventions; `plant` then overrides the map's FMU. The gains come from the mapped plant's
     own linear model.
     interface: "cs" (Co-Simulation, default) or "me" (Model Exchange: the compiled

@@ -11,14 +11,15 @@
  * located. It is a one-step method: the input jump at every communication point (zero-order
  * hold) costs it nothing but one fresh derivative, where a multistep method has to restart.
  *
- * Events, as the FMI standard defines them (FMI 2.0.4 section 3.2.3, FMI 3.0 section 3.1):
+ * Events, as the FMI standard defines them (FMI 2.0 and 3.0, chapter 3, Model Exchange):
  *   state  an event indicator changes domain (z > 0 against z <= 0) within a step: the time is
  *          located on the continuous extension by the Illinois variant of regula falsi, to
  *          `event_tol` seconds, and the event handled at the bracket's end past the crossing;
  *   time   the time the FMU announced in nextEventTime, reached exactly;
  *   step   fmiCompletedIntegratorStep asks for event mode after an accepted step;
  *   input  an indicator changed domain when the held inputs were set at a communication point
- *          (a discontinuous input is an external event, FMI 2.0.4 section 3.1).
+ *          (a discontinuous input is an external event: FMI 2.0, 3.1 Mathematical
+ *          Description).
  * Each event: fmiEnterEventMode, the event iteration (fmi2NewDiscreteStates /
  * fmi3UpdateDiscreteStates until no new discrete states are needed), fmiEnterContinuousTimeMode,
  * then the states (if valuesOfContinuousStatesChanged), nominals, next event time and event

@@ -50,7 +50,6 @@ from functools import partial
 from cosim.errors import PlantError, SimulationError
 from cosim.plant.log import call_error
 
-RTOL_DEFAULT = 1e-10
 EVENT_TOL_S = 1e-12
 MAX_EVENTS_PER_STEP = 1000  # more in one communication step: the model chatters
 
