@@ -11,7 +11,7 @@ from controllers import CONTROLLERS
 from cosim.arguments import positive_float, positive_int
 from cosim.errors import ConfigError, CosimError
 from cosim.plant import INTERFACES
-from cosim.plant.model_exchange import EVENT_TOL_S
+from cosim.plant.model_exchange import EVENT_TOL_S, INTEGRATORS
 from cosim.regress import cli as regress_cli
 from cosim.scenarios import SCENARIOS, MassRamp, RandomTrack, Track
 from cosim.sweep import cli as sweep_cli
@@ -68,6 +68,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="relative tolerance of the ME solver (default 1e-10)")
     run.add_argument("--event-tol", type=positive_float, default=EVENT_TOL_S, metavar="S",
                      help=f"ME: state events located to this [s] (default {EVENT_TOL_S:g})")
+    run.add_argument("--integrator", choices=INTEGRATORS, default="dopri5",
+                     help="ME: Dormand-Prince 5(4) (default) or CVode BDF, for a stiff plant")
     run.add_argument("--voltage-limit", action="store_true",
                      help="clip |V_coil - Vo| to Table II's 3·Io·Rc")
     run.add_argument("--observer-gain", type=positive_float, default=15.0, metavar="L",
@@ -119,7 +121,7 @@ def _run(args: argparse.Namespace) -> int:
                  observer_gain=args.observer_gain, integral_weight=args.integral_weight,
                  scenario_options=_scenario_options(args), out_dir=out, plot=not args.no_plot,
                  isolate=args.isolate, timeout_s=args.timeout, record_every=args.record_every,
-                 event_tol_s=args.event_tol)
+                 event_tol_s=args.event_tol, integrator=args.integrator)
     m = result.metrics
     checks = "; ".join(f"{k} {'pass' if c['pass'] else 'FAIL'}" for k, c in result.table_ii.items())
     print(f"{result.status}: peak gap deviation {m['peak_gap_dev_m'] * 1e3:.3f} mm, "

@@ -97,6 +97,7 @@ def open_plant(
     plant: str | Path | None = None, interface: str = "cs", rtol: float = 1e-10,
     plant_interface: PlantInterface | None = None, instance_name: str = "plant",
     isolate: bool = False, timeout_s: float | None = None, event_tol_s: float = EVENT_TOL_S,
+    integrator: str = "dopri5",
 ) -> FmuPlant:
     """The plant FMU (default: the project's own, FMI 2), ready for `run_on`.
 
@@ -121,9 +122,9 @@ def open_plant(
             raise ConfigError(f"timeout must be positive, got {timeout_s} s")
         return IsolatedPlant(plant, plant_interface, kind=interface, rtol=rtol,
                              instance_name=instance_name, timeout_s=timeout_s or DEFAULT_TIMEOUT_S,
-                             event_tol_s=event_tol_s)
+                             event_tol_s=event_tol_s, integrator=integrator)
     return FmuPlant(plant, plant_interface, kind=interface, rtol=rtol,
-                    instance_name=instance_name, event_tol_s=event_tol_s)
+                    instance_name=instance_name, event_tol_s=event_tol_s, integrator=integrator)
 
 
 def run_on(
@@ -175,6 +176,7 @@ def run_on(
         # the master's rtol drives CVode (ME); a CS FMU integrates with its own tolerances
         "rtol": plant.rtol if plant.kind == "me" else None,
         "event_tol_s": plant.event_tol_s if plant.kind == "me" else None,
+        "integrator": plant.integrator if plant.kind == "me" else None,
         "voltage_limit_V": ctrl.u_limit_V, "linear_model": model.source,
         "design_parameters": params.as_dict(), "plant_parameters": plant_parameters or {},
     }
@@ -233,6 +235,7 @@ def run(
     isolate: bool | None = None,
     timeout_s: float | None = None,
     event_tol_s: float = EVENT_TOL_S,
+    integrator: str = "dopri5",
     **options,
 ) -> RunResult:
     """Run one closed-loop co-simulation and, with out_dir, write its files there.
@@ -241,9 +244,9 @@ def run(
     plant_map: a TOML plant map (see cosim.plant.map) for an FMU with other names, units or
     conventions; `plant` then overrides the map's FMU. The gains come from the mapped plant's
     own linear model.
-    interface: "cs" (Co-Simulation, default) or "me" (Model Exchange: the compiled
-    Dormand-Prince driver at rtol, state events located to event_tol_s; see
-    cosim.plant.model_exchange).
+    interface: "cs" (Co-Simulation, default) or "me" (Model Exchange: the compiled driver
+    with `integrator` "dopri5" (default) or "cvode" (stiff) at rtol, dopri5's state events
+    located to event_tol_s; see cosim.plant.model_exchange).
     options: those of `run_on` (controller, scenario, step_s, stop_s, start_s, voltage_limit
     — clip |V_coil − Vo| to Table II's 3·Io·Rc —, observer_gain, integral_weight,
     scenario_options, plant_parameters).
@@ -256,10 +259,11 @@ def run(
         opened = open_plant(pm.fmu, kind, rtol, plant_interface=pm.plant,
                             isolate=pm.isolate if isolate is None else isolate,
                             timeout_s=timeout_s if timeout_s is not None else pm.timeout_s,
-                            event_tol_s=event_tol_s)
+                            event_tol_s=event_tol_s, integrator=integrator)
     else:
         opened = open_plant(plant, interface or "cs", rtol, isolate=bool(isolate),
-                            timeout_s=timeout_s, event_tol_s=event_tol_s)
+                            timeout_s=timeout_s, event_tol_s=event_tol_s,
+                            integrator=integrator)
     with opened as p:
         result = run_on(p, **options)
     if plant_map is not None:

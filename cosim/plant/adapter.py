@@ -50,15 +50,17 @@ class FmuPlant:
         rtol: float = 1e-10,
         instance_name: str = "plant",
         event_tol_s: float = EVENT_TOL_S,
+        integrator: str = "dopri5",
     ) -> None:
-        """kind: "cs" or "me"; rtol and event_tol_s: the Model Exchange integration's
-        relative tolerance and the tolerance of its state-event times (cosim.plant.
-        model_exchange); a CS FMU integrates with its own."""
+        """kind: "cs" or "me"; rtol, event_tol_s and integrator ("dopri5" or "cvode"): the
+        Model Exchange integration's (cosim.plant.model_exchange); a CS FMU integrates with
+        its own."""
         self.path = Path(fmu_path)
         self.interface = interface
         self.kind = kind
         self.rtol = rtol
         self.event_tol_s = event_tol_s
+        self.integrator = integrator
         self.log = FmuLog()
         if kind not in INTERFACES:
             raise PlantError(f"unknown interface {kind!r}: use one of {', '.join(INTERFACES)}")
@@ -105,7 +107,7 @@ class FmuPlant:
         self._me: ModelExchange | None = None
         if kind == "me":
             try:
-                self._me = ModelExchange(self, event_tol_s)
+                self._me = ModelExchange(self, event_tol_s, integrator)
             except BaseException:
                 self.close()  # the instance and extracted files, as for a failed load
                 raise

@@ -63,12 +63,14 @@ class IsolatedPlant:
         instance_name: str = "plant",
         timeout_s: float = DEFAULT_TIMEOUT_S,
         event_tol_s: float = EVENT_TOL_S,
+        integrator: str = "dopri5",
     ) -> None:
         self.path = Path(fmu_path)
         self.interface = interface
         self.kind = kind
         self.rtol = rtol
         self.event_tol_s = event_tol_s
+        self.integrator = integrator
         self.timeout_s = timeout_s
         self.time_s = float("nan")
         self._stopped: str | None = None  # why the child is gone, once it is
@@ -85,7 +87,7 @@ class IsolatedPlant:
         self._process = ctx.Process(
             target=_serve, name=f"plant {self.path.name}", daemon=True,
             args=(child_end, str(self.path), interface, kind, rtol, instance_name, log_path,
-                  event_tol_s))
+                  event_tol_s, integrator))
         self._process.start()
         child_end.close()  # so that the child's death reads as end-of-file here
         self._finalizer = weakref.finalize(self, _stop, self._process, self._conn,
@@ -294,7 +296,7 @@ def _die_with_parent() -> None:
 
 
 def _serve(conn: Connection, fmu_path: str, interface: PlantInterface, kind: str, rtol: float,
-           instance_name: str, log_path: str, event_tol_s: float) -> None:
+           instance_name: str, log_path: str, event_tol_s: float, integrator: str) -> None:
     """The child's loop: answer requests until close or end-of-file."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the master's to handle
     _die_with_parent()
@@ -319,7 +321,8 @@ def _serve(conn: Connection, fmu_path: str, interface: PlantInterface, kind: str
                 reply = plant.step(float(values[0]), float(values[1]), inputs).tobytes()
             elif op == _LOAD:
                 plant = FmuPlant(fmu_path, interface, kind=kind, rtol=rtol,
-                                 instance_name=instance_name, event_tol_s=event_tol_s)
+                                 instance_name=instance_name, event_tol_s=event_tol_s,
+                                 integrator=integrator)
                 log.messages[:0] = plant.log.messages  # anything logged while instantiating
                 plant.log = log
                 reply = json.dumps({"fmi_version": plant.fmi_version}).encode()

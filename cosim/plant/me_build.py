@@ -1,4 +1,5 @@
-"""Building the Model Exchange driver (`me_driver.c`) into a shared library, once, cached.
+"""Building the Model Exchange driver (`me_driver.c` and its integrators) into a shared
+library, once, cached.
 
 The driver is compiled by CMake (the `cmake` the project installs from PyPI, or one on PATH)
 with the FMI headers that FMPy ships, the first time a Model Exchange plant is opened, and
@@ -17,14 +18,16 @@ from pathlib import Path
 
 from cosim.errors import PlantError
 
-SOURCE = Path(__file__).with_name("me_driver.c")
+HERE = Path(__file__).parent
+SOURCES = tuple(HERE / name for name in ("me_driver.h", "me_driver.c", "me_dopri5.c",
+                                         "me_cvode.c"))
 FMI_HEADERS = ("fmi2FunctionTypes.h", "fmi2TypesPlatform.h", "fmi3FunctionTypes.h",
                "fmi3PlatformTypes.h")
 LIBRARY_NAME = "me_driver"
 
 CMAKE_LISTS = f"""cmake_minimum_required(VERSION 3.16)
 project({LIBRARY_NAME} C)
-add_library({LIBRARY_NAME} SHARED me_driver.c)
+add_library({LIBRARY_NAME} SHARED me_driver.c me_dopri5.c me_cvode.c)
 set_target_properties({LIBRARY_NAME} PROPERTIES PREFIX "" C_STANDARD 99
                       C_VISIBILITY_PRESET hidden)
 if(NOT WIN32)
@@ -56,7 +59,7 @@ def library_path() -> Path:
 def ensure_driver() -> Path:
     """The driver library, built if it is missing or older than its source or headers."""
     library = library_path()
-    newest = max(p.stat().st_mtime for p in (SOURCE, *_headers()))
+    newest = max(p.stat().st_mtime for p in (*SOURCES, *_headers()))
     if library.is_file() and library.stat().st_mtime >= newest:
         return library
     return build_driver(library)
@@ -79,13 +82,14 @@ def _cmake() -> str:
 
 
 def build_driver(target: Path) -> Path:
-    """Compile me_driver.c into `target` (Release); PlantError with the build's output if it
+    """Compile the driver into `target` (Release); PlantError with the build's output if it
     fails."""
     cmake = _cmake()
     with tempfile.TemporaryDirectory(prefix="maglev-me-driver-") as tmp:
         source, build = Path(tmp) / "source", Path(tmp) / "build"
         source.mkdir()
-        shutil.copy2(SOURCE, source / SOURCE.name)
+        for file in SOURCES:
+            shutil.copy2(file, source / file.name)
         for header in _headers():
             shutil.copy2(header, source / header.name)
         (source / "CMakeLists.txt").write_text(CMAKE_LISTS)
@@ -96,7 +100,7 @@ def build_driver(target: Path) -> Path:
             if done.returncode != 0:
                 tail = "\n".join((done.stdout + done.stderr).splitlines()[-30:])
                 raise PlantError(
-                    f"building the Model Exchange driver ({SOURCE}) failed: check that a C "
+                    f"building the Model Exchange driver ({HERE}/me_*.c) failed: check that a C "
                     "compiler (e.g. gcc) is installed, or run the plant with --interface cs. "
                     f"Last lines of the build output:\n{tail}")
         built = next((p for p in build.rglob(target.name) if p.is_file()), None)

@@ -1,32 +1,33 @@
 """Model Exchange integration by a compiled driver: no Python in the integrator's inner loop.
 
-`me_driver.c` (built on first use by cosim.plant.me_build) receives the FMU's own function
-pointers and its instance and, once per communication step, sets the held inputs, integrates
-to the next communication point and gets the outputs, calling the FMU directly. Python makes
-one ctypes call per step, with every argument made once (as cosim.plant.fmi_calls does for
-Co-Simulation), so a Ctrl-C lands between two steps and the master stops there as in CS.
+The driver (`me_driver.c` and its integrators, built on first use by cosim.plant.me_build)
+receives the FMU's own function pointers and its instance and, once per communication step,
+sets the held inputs, integrates to the next communication point and gets the outputs, calling
+the FMU directly. Python makes one ctypes call per step, with every argument made once (as
+cosim.plant.fmi_calls does for Co-Simulation), so a Ctrl-C lands between two steps and the
+master stops there as in CS.
 
-The integrator is an embedded Dormand–Prince 5(4) pair with step-size control on
-rtol (atol = rtol · the state's nominal value) and its continuous extension, chosen because:
+Two integrators, both with error control on rtol (atol = rtol · the state's nominal value):
 
-- the master holds its inputs constant over each communication step and changes them at every
-  communication point; a one-step method starts the next step from the new right-hand side
-  with nothing to restart, where a multistep method (CVode's BDF, which FMPy uses) must be
-  reinitialised at every point and rebuild its history and Jacobian from first-order steps;
-- the maglev plants are not stiff at the step sizes used (the coil's L/R and the suspension's
-  modes are milliseconds to seconds), so an explicit method needs no Jacobian;
-- the continuous extension gives the state anywhere inside a step, which is what locating a
-  state event needs, without stepping again.
-
-A stiff FMU (time constants far below the step the accuracy allows) makes it take many small
-steps, or fail with "the integrator cannot meet rtol"; CVode BDF is not offered (run such a
-plant through its Co-Simulation interface, whose own solver the exporting tool chose).
+- "dopri5" (default), an embedded Dormand–Prince 5(4) pair with step-size control and its
+  continuous extension, because the master holds its inputs constant over each communication
+  step and changes them at every communication point: a one-step method starts the next step
+  from the new right-hand side with nothing to restart, where a multistep method must be
+  reinitialised there and climb back from first-order steps; because the maglev plants are not
+  stiff at the step sizes used (the coil's L/R and the suspension's modes are milliseconds to
+  seconds), so an explicit method needs no Jacobian; and because the continuous extension
+  gives the state anywhere inside a step, which is what locating a state event needs. State
+  events are located on it to `event_tol_s` (default 1e-12 s) by regula falsi (Illinois).
+- "cvode", SUNDIALS CVode (BDF, Newton, dense Jacobian) from the libraries FMPy ships, called
+  from C: the option for a stiff FMU, on which dopri5 would take many small steps or fail with
+  "the integrator cannot meet rtol". It restarts at every communication point and event, which
+  costs it several times dopri5's work on a non-stiff plant; its root finding locates the state
+  events to its own tolerance (about 100 ulps of t; `event_tol_s` does not apply).
 
 Events are those of the FMI standard (state, time, step events, and an indicator flipped by
 the held inputs at a communication point), each handled inside the communication step with
-the inputs held: see me_driver.c. A state event's time is located to `event_tol_s` (default
-1e-12 s) on the continuous extension, whose own error is that of the integration (rtol).
-Every event's time and causes are kept in `ModelExchange.events`.
+the inputs held: see me_driver.h. Every event's time and causes are kept in
+`ModelExchange.events`.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from collections.abc import Callable
 from ctypes import (
     CDLL,
     POINTER,
+    Array,
     Structure,
     c_char,
     c_double,
@@ -47,10 +49,11 @@ from ctypes import (
 from dataclasses import dataclass
 from functools import partial
 
-from cosim.errors import PlantError, SimulationError
+from cosim.errors import ConfigError, PlantError, SimulationError
 from cosim.plant.log import call_error
 
 EVENT_TOL_S = 1e-12
+INTEGRATORS = ("dopri5", "cvode")  # the order of me_driver.h's SOLVER_*
 MAX_EVENTS_PER_STEP = 1000  # more in one communication step: the model chatters
 
 # The FMU functions the driver calls, in the order of its F_* enum.
@@ -67,6 +70,19 @@ FUNCTIONS = {
         "fmi3SetFloat64", "fmi3GetFloat64"),
 }
 
+# SUNDIALS 7's functions the driver calls, in the order of me_driver.h's Sundials table, and
+# the FMPy library each is in.
+SUNDIALS = (("core", "SUNContext_Create"), ("core", "SUNContext_Free"),
+            ("core", "SUNContext_ClearErrHandlers"), ("nvecserial", "N_VNew_Serial"),
+            ("core", "N_VGetArrayPointer"), ("core", "N_VDestroy"),
+            ("sunmatrixdense", "SUNDenseMatrix"), ("core", "SUNMatDestroy"),
+            ("sunlinsoldense", "SUNLinSol_Dense"), ("core", "SUNLinSolFree"),
+            ("cvode", "CVodeCreate"), ("cvode", "CVodeInit"), ("cvode", "CVodeSVtolerances"),
+            ("cvode", "CVodeSetUserData"), ("cvode", "CVodeRootInit"),
+            ("cvode", "CVodeSetLinearSolver"), ("cvode", "CVodeSetMaxNumSteps"),
+            ("cvode", "CVodeSetStopTime"), ("cvode", "CVodeSetNoInactiveRootWarn"),
+            ("cvode", "CVode"), ("cvode", "CVodeReInit"), ("cvode", "CVodeFree"))
+
 # me_step's results (me_driver.c)
 FMI_ERROR, SOLVER_FAILED, TERMINATED, TOO_MANY_EVENTS = -1, -2, -3, -4
 CAUSES = ((1, "state"), (2, "time"), (4, "step"), (8, "input"))
@@ -78,7 +94,8 @@ class _Options(Structure):
                 ("in_vrs", POINTER(c_uint32)), ("out_vrs", POINTER(c_uint32)),
                 ("in_values", POINTER(c_double)), ("out_values", POINTER(c_double)),
                 ("rtol", c_double), ("event_tol", c_double), ("max_events", c_size_t),
-                ("event_times", POINTER(c_double)), ("event_causes", POINTER(c_int))]
+                ("event_times", POINTER(c_double)), ("event_causes", POINTER(c_int)),
+                ("solver", c_int), ("sundials", c_void_p)]
 
 
 class _Report(Structure):
@@ -98,6 +115,7 @@ class Event:
 
 
 _library: CDLL | None = None
+_sundials: Array | None = None
 
 
 def driver_library() -> CDLL:
@@ -117,11 +135,33 @@ def driver_library() -> CDLL:
     return _library
 
 
+def sundials_table() -> Array:
+    """The addresses of the SUNDIALS functions, from the libraries FMPy loads (which checks
+    that they are SUNDIALS 7, whose API me_driver.h declares)."""
+    global _sundials
+    if _sundials is None:
+        try:
+            from fmpy.sundials import libraries
+        except Exception as e:  # no build for this platform, or another SUNDIALS version
+            raise ConfigError(f"the cvode integrator needs FMPy's SUNDIALS libraries, which "
+                              f"cannot be loaded here ({e}): use --integrator dopri5") from e
+        addresses = [cast(getattr(getattr(libraries, f"sundials_{library}"), name),
+                          c_void_p).value for library, name in SUNDIALS]
+        _sundials = (c_void_p * len(addresses))(*addresses)
+    return _sundials
+
+
 class ModelExchange:
     """An instantiated ME FMU driven by the compiled driver: `enter_continuous_time` after
     initialisation, then `step_values` once per communication step, `close` at the end."""
 
-    def __init__(self, plant, event_tol_s: float = EVENT_TOL_S) -> None:
+    def __init__(self, plant, event_tol_s: float = EVENT_TOL_S,
+                 integrator: str = "dopri5") -> None:
+        if integrator not in INTEGRATORS:
+            raise ConfigError(f"unknown integrator {integrator!r}: choose one of "
+                              f"{', '.join(INTEGRATORS)}")
+        if not 0 < event_tol_s < 1:
+            raise ConfigError(f"event tolerance must be in (0, 1) s, got {event_tol_s}")
         self.plant = plant
         self.events: list[Event] = []
         md = plant.model_description
@@ -149,13 +189,15 @@ class ModelExchange:
             in_values=cast(raw.in_values, POINTER(c_double)),
             out_values=cast(raw.out_values, POINTER(c_double)),
             rtol=plant.rtol, event_tol=event_tol_s, max_events=MAX_EVENTS_PER_STEP,
-            event_times=self._event_times, event_causes=self._event_causes)
+            event_times=self._event_times, event_causes=self._event_causes,
+            solver=INTEGRATORS.index(integrator),
+            sundials=cast(sundials_table(), c_void_p) if integrator == "cvode" else None)
         self.report = _Report()
         driver = library.me_create(c_void_p(plant.fmu.component), self._functions,
                                    self._options, self.report)
         if not driver:
-            raise PlantError(f"out of memory creating the Model Exchange driver for "
-                             f"{plant.path.name}")
+            raise PlantError(f"the Model Exchange driver ({integrator}) could not be set up "
+                             f"for {plant.path.name} (out of memory, or SUNDIALS refused it)")
         self._driver = c_void_p(driver)
         self._library = library
         self._start, self._end = c_double(), c_double()

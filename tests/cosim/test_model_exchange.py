@@ -27,9 +27,10 @@ def balls(tmp_path_factory):
     return ball_fmus_in(tmp_path_factory.getbasetemp())
 
 
-def run_ball(path, steps: int, parameters: dict | None = None, inputs=None):
+def run_ball(path, steps: int, parameters: dict | None = None, inputs=None,
+             integrator: str = "dopri5"):
     """Open loop at 1 ms; returns the plant (closed) and the outputs at every point."""
-    plant = FmuPlant(path, BALL_INTERFACE, kind="me")
+    plant = FmuPlant(path, BALL_INTERFACE, kind="me", integrator=integrator)
     try:
         outputs = [plant.start(0.0, np.zeros(2), parameters)]
         for k in range(steps):
@@ -50,6 +51,61 @@ def test_bounces_are_state_events_at_the_exact_times(balls, version):
     # bounce and rounding: 4e-12 s measured.
     assert np.max(np.abs([e.time_s - t for e, t in zip(plant.events, exact, strict=True)])) < 2e-11
     assert y[-1, 1] == 4  # the bounce count (mapped as current) saw every one
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_cvode_finds_the_same_events(balls, version):
+    parameters = {"t_kick": 0.2505, "kick": 1.0, "step_event_at": 0.1, "t_terminate": 0.9,
+                  "threshold": 0.5, "thrust": 20.0}
+
+    def inputs(k: int) -> np.ndarray:
+        return np.array([1.0 if 100 <= k < 200 else 0.0, 0.0])
+
+    events = {}
+    for integrator in ("dopri5", "cvode"):
+        plant = FmuPlant(balls.for_version(version), BALL_INTERFACE, kind="me",
+                         integrator=integrator)
+        try:
+            plant.start(0.0, np.zeros(2), parameters)
+            with pytest.raises(SimulationError, match="terminateSimulation"):
+                for k in range(2000):
+                    plant.step(k * STEP_S, STEP_S, inputs(k))
+            events[integrator] = plant.events
+        finally:
+            plant.close()
+    kinds = ["step", "input", "input", "time", "state", "time"]
+    assert [e.kind for e in events["cvode"]] == [e.kind for e in events["dopri5"]] == kinds
+    for a, b in zip(events["cvode"], events["dopri5"], strict=True):
+        # time, step and input events are met exactly by both; the bounce is located by
+        # each integrator's own root finding, on its own trajectory: CVode restarted every
+        # 1 ms drifts by ~1e-8 s per bounce from the exact one (measured 5.1e-8 s here)
+        assert a.time_s == b.time_s if a.kind != "state" else abs(a.time_s - b.time_s) < 1e-6
+
+
+def test_cvode_bounce_times_to_its_accuracy(balls):
+    plant, _ = run_ball(balls.fmi2, 2000, integrator="cvode")
+    exact = bounce_times(1.0, n=4)
+    # BDF restarted at every communication point accumulates its local errors (rtol 1e-10
+    # over ~13 steps per millisecond): 5.5e-7 s from the exact time by the 4th bounce
+    assert np.max(np.abs([e.time_s - t for e, t in zip(plant.events, exact, strict=True)])) < 2e-6
+
+
+def test_cvode_meets_the_me_reference_of_the_project_plant(monkeypatch, tmp_path):
+    from cosim.plant import adapter
+    from cosim.regress.cases import CASES
+    from cosim.regress.runner import check_case
+
+    opened = []
+    original = adapter.FmuPlant.__init__
+
+    def with_cvode(self, *args, **kwargs):
+        kwargs["integrator"] = "cvode"
+        original(self, *args, **kwargs)
+        opened.append(self.integrator)
+
+    monkeypatch.setattr(adapter.FmuPlant, "__init__", with_cvode)
+    check = check_case(CASES["dobc-track-me-fmi2"], ROOT / "tests" / "reference")
+    assert opened == ["cvode"] and check.passed, check.summary()
 
 
 def test_bounce_times_agree_with_fmpy_and_cvode(balls):
@@ -164,31 +220,36 @@ def test_a_cs_plant_reports_no_events_rather_than_none(fmus):
         assert me.events == []
 
 
-def test_the_driver_is_built_once_and_rebuilt_when_its_source_changes(tmp_path, monkeypatch):
-    import os
+def copy_sources(tmp_path, monkeypatch) -> list[Path]:
+    """The driver's sources copied, and me_build pointed at them and at a fresh cache."""
     import shutil
 
     from cosim.plant import me_build
 
-    source = tmp_path / "me_driver.c"
-    shutil.copy2(me_build.SOURCE, source)
-    monkeypatch.setattr(me_build, "SOURCE", source)
+    copies = [Path(shutil.copy2(p, tmp_path / p.name)) for p in me_build.SOURCES]
+    monkeypatch.setattr(me_build, "SOURCES", tuple(copies))
     monkeypatch.setattr(me_build, "cache_dir", lambda: tmp_path / "cache")
+    return copies
+
+
+def test_the_driver_is_built_once_and_rebuilt_when_its_source_changes(tmp_path, monkeypatch):
+
+    from cosim.plant import me_build
+
+    sources = copy_sources(tmp_path, monkeypatch)
+    source = sources[1]  # me_driver.c
     library = me_build.ensure_driver()
     built = library.stat().st_mtime_ns
     assert me_build.ensure_driver() == library and library.stat().st_mtime_ns == built
     later = library.stat().st_mtime + 10
-    os.utime(source, (later, later))
+    os.utime(source, (later, later))  # any of the sources: here me_driver.c
     assert me_build.ensure_driver().stat().st_mtime_ns > built
 
 
 def test_a_driver_that_does_not_compile_is_a_plant_error(tmp_path, monkeypatch):
     from cosim.plant import me_build
 
-    source = tmp_path / "me_driver.c"
-    source.write_text("this is not C\n")
-    monkeypatch.setattr(me_build, "SOURCE", source)
-    monkeypatch.setattr(me_build, "cache_dir", lambda: tmp_path / "cache")
+    copy_sources(tmp_path, monkeypatch)[1].write_text("this is not C\n")
     with pytest.raises(PlantError, match="building the Model Exchange driver .* failed"):
         me_build.ensure_driver()
     assert not (tmp_path / "cache").exists()  # nothing half-built left to be loaded
@@ -241,3 +302,4 @@ def test_run_prints_and_writes_the_events_of_an_me_run_only(tmp_path):
         assert summary["events"] == events
         assert (line in stdout.splitlines()) if line else "events" not in stdout
         assert summary["options"]["event_tol_s"] == (1e-12 if interface == "me" else None)
+        assert summary["options"]["integrator"] == ("dopri5" if interface == "me" else None)

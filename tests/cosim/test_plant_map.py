@@ -232,7 +232,7 @@ def test_third_party_plant_stays_on_its_committed_reference(third_party_map):
     assert check.passed, check.summary()
 
 
-def test_model_exchange_with_event_indicators_is_refused(fmus, tmp_path):
+def test_model_exchange_with_event_indicators_is_accepted(fmus, tmp_path):
     import zipfile
 
     from cosim.plant.check import inspect_plant
@@ -246,6 +246,6 @@ def test_model_exchange_with_event_indicators_is_refused(fmus, tmp_path):
                                     b'numberOfEventIndicators="1"')
                 assert b'numberOfEventIndicators="1"' in data
             dst.writestr(item, data)
-    report = inspect_plant(evented, own_plant_interface(PAPER), "me")
-    assert any("1 event indicator(s)" in p and "--interface cs" in p for p in report.problems)
+    # the Model Exchange driver handles events (cosim.plant.model_exchange)
+    assert not inspect_plant(evented, own_plant_interface(PAPER), "me").problems
     assert not inspect_plant(evented, own_plant_interface(PAPER), "cs").problems
