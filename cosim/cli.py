@@ -12,6 +12,7 @@ from cosim.arguments import number
 from cosim.errors import ConfigError, CosimError, OutputError
 from cosim.options import apply, check, scenario_rule
 from cosim.plant import INTERFACES
+from cosim.plant.model_exchange import EVENT_TOL_S, INTEGRATORS
 from cosim.regress import cli as regress_cli
 from cosim.scenarios import SCENARIOS, MassRamp, RandomTrack, Track
 from cosim.sweep import cli as sweep_cli
@@ -52,7 +53,8 @@ def _scenario_options(args: argparse.Namespace) -> dict:
 # as in a sweep config and the Python API, and a bad one is a ConfigError naming the flag
 _RUN_OPTIONS = {"step": "step_s", "start": "start_s", "stop": "stop_s", "rtol": "rtol",
                 "observer_gain": "observer_gain", "integral_weight": "integral_weight",
-                "record_every": "record_every", "timeout": "timeout_s"}
+                "record_every": "record_every", "timeout": "timeout_s",
+                "event_tol": "event_tol_s"}
 
 
 def _check_run_arguments(args: argparse.Namespace) -> None:
@@ -82,6 +84,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="stop time [s]")
     run.add_argument("--rtol", type=number(float), default=1e-10,
                      help="relative tolerance of the ME solver (default 1e-10)")
+    run.add_argument("--event-tol", type=number(float), default=EVENT_TOL_S, metavar="S",
+                     help=f"ME: state events located to this [s] (default {EVENT_TOL_S:g})")
+    run.add_argument("--integrator", choices=INTEGRATORS, default="dopri5",
+                     help="ME: Dormand-Prince 5(4) (default) or CVode BDF, for a stiff plant")
     run.add_argument("--voltage-limit", action="store_true",
                      help="clip |V_coil - Vo| to Table II's 3·Io·Rc")
     run.add_argument("--observer-gain", type=number(float), default=15.0, metavar="L",
@@ -137,7 +143,8 @@ def _run(args: argparse.Namespace) -> int:
                      rtol=args.rtol, voltage_limit=args.voltage_limit,
                      observer_gain=args.observer_gain, integral_weight=args.integral_weight,
                      scenario_options=_scenario_options(args), isolate=args.isolate,
-                     timeout_s=args.timeout, record_every=args.record_every)
+                     timeout_s=args.timeout, record_every=args.record_every,
+                     event_tol_s=args.event_tol, integrator=args.integrator)
         try:
             write_run(result, folder, plot=not args.no_plot)
         except OutputError as e:  # the metrics are printed all the same
@@ -153,6 +160,8 @@ def _run(args: argparse.Namespace) -> int:
     print(f"Table II: {checks}")
     if result.trajectory.limited_steps:
         print(f"voltage limit active in {result.trajectory.limited_steps} steps")
+    if result.events is not None:
+        print(_events_line(result.events))
     written = ", ".join(p.name for p in result.files)
     if interrupted_writing:
         listed = " (summary.json lists what is missing)" if "summary.json" in written else ""
@@ -176,6 +185,15 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _events_line(events: list) -> str:
+    """How many events the ME integration met, by kind (summary.json has their times)."""
+    kinds: dict[str, int] = {}
+    for e in events:
+        kinds[e.kind] = kinds.get(e.kind, 0) + 1
+    detail = ", ".join(f"{n} {kind}" for kind, n in kinds.items())
+    return f"events: {len(events)}" + (f" ({detail})" if detail else "")
+
+
 def _reproduce(args: argparse.Namespace) -> int:
     from cosim.reproduce import reproduce
 
@@ -185,7 +203,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def _check_plant(args: argparse.Namespace) -> int:
-    from cosim.plant_report import check_plant_command
+    from cosim.plant.report import check_plant_command
 
     return check_plant_command(args.target, args.interface)
 

@@ -21,10 +21,10 @@ import numpy as np
 
 from controllers.discrete import DiscreteController
 from cosim.errors import ConfigError, SimulationError
-from cosim.interface import OperatingPoint, PlantInterface
 from cosim.metrics import MetricsStream
 from cosim.options import check
 from cosim.plant import FmuPlant
+from cosim.plant.roles import OperatingPoint, PlantInterface
 from cosim.scenarios import Scenario
 
 COLUMNS = ("time", "gap", "current", "velocity", "voltage", "rail_velocity", "mass",

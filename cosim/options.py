@@ -22,6 +22,7 @@ import numpy as np
 from controllers import CONTROLLERS
 from cosim.errors import ConfigError
 from cosim.plant import INTERFACES
+from cosim.plant.model_exchange import INTEGRATORS
 from cosim.scenarios import NON_NEGATIVE, POSITIVE, SCENARIOS
 
 # multiprocessing waits on the plant's pipe with poll(2), whose timeout is a C int of
@@ -101,6 +102,8 @@ RULES: dict[str, Rule] = {
     "observer_gain": Rule(float, positive=True),  # L = gain·I must be Hurwitz (Theorem 1)
     "integral_weight": Rule(float, positive=True, optional=True),  # an LQR weight: Q > 0
     "record_every": Rule(int, minimum=1),
+    "event_tol_s": Rule(float, positive=True, below=1.0),  # Model Exchange: event location
+    "integrator": Rule(str, choices=INTEGRATORS),  # Model Exchange
 }
 PLANT_PARAMETER = Rule(float)  # an FMU start value: any finite number, its sign is the FMU's
 

@@ -21,12 +21,13 @@ from controllers import (
     paper_model,
 )
 from cosim.errors import ConfigError
-from cosim.interface import OperatingPoint, PlantInterface, own_plant_interface
 from cosim.master import Trajectory, grid_size, simulate
 from cosim.metrics import table_ii_checks, table_ii_limits
 from cosim.options import check_options
 from cosim.plant import FmuPlant
-from cosim.plant_map import PlantMap, load_plant_map
+from cosim.plant.map import PlantMap, load_plant_map
+from cosim.plant.model_exchange import EVENT_TOL_S
+from cosim.plant.roles import OperatingPoint, PlantInterface, own_plant_interface
 from cosim.scenarios import make_scenario
 from fmu.parameters import PAPER, PlantParameters
 
@@ -43,6 +44,7 @@ class RunResult:
     status: str
     message: str = ""
     files: list[Path] = field(default_factory=list)
+    events: list | None = None  # Model Exchange: the plant's events (cosim.plant.model_exchange)
 
     @property
     def ok(self) -> bool:
@@ -59,12 +61,20 @@ class RunResult:
             "actuator_limited_steps": self.trajectory.limited_steps,
             "gains": self.gains,
             "options": self.config,
+            "events": _events_summary(self.events),
         }
 
 
 def _number(value):
     """NaN (no data) as None, so that summary.json is JSON (which has no NaN)."""
     return None if isinstance(value, float) and math.isnan(value) else value
+def _events_summary(events: list | None) -> dict | None:
+    """The events the plant met up to where the run stopped; None where they are not seen
+    (a CS FMU handles its own; an isolated plant does not report them)."""
+    if events is None:
+        return None
+    return {"count": len(events), "times_s": [e.time_s for e in events],
+            "kinds": [e.kind for e in events]}
 
 
 def _display_path(path: Path) -> str:
@@ -118,15 +128,17 @@ def _checked_design(name: str, model: LinearModel, step_s: float,
 def open_plant(
     plant: str | Path | None = None, interface: str = "cs", rtol: float = 1e-10,
     plant_interface: PlantInterface | None = None, instance_name: str = "plant",
-    isolate: bool = False, timeout_s: float | None = None,
+    isolate: bool = False, timeout_s: float | None = None, event_tol_s: float = EVENT_TOL_S,
+    integrator: str = "dopri5",
 ) -> FmuPlant:
     """The plant FMU (default: the project's own, FMI 2), ready for `run_on`.
 
-    isolate: run the FMU in a child process (cosim.isolated), so that a crash or hang in it
+    isolate: run the FMU in a child process (cosim.plant.isolated), so that a crash or hang in it
     becomes PlantCrashed / PlantTimeout (after timeout_s per call) instead of killing the master.
     """
     o = check_options({"plant": plant, "interface": interface, "rtol": rtol, "isolate": isolate,
-                       "timeout_s": timeout_s})
+                       "timeout_s": timeout_s, "event_tol_s": event_tol_s,
+                       "integrator": integrator})
     plant, interface, rtol, timeout_s = o["plant"], o["interface"] or "cs", o["rtol"], o[
         "timeout_s"]
     if not isinstance(plant_interface, PlantInterface) and plant_interface is not None:
@@ -137,12 +149,13 @@ def open_plant(
         plant = ensure_fmus().fmi2
     plant_interface = plant_interface or own_plant_interface(PAPER)
     if o["isolate"] or timeout_s is not None:
-        from cosim.isolated import DEFAULT_TIMEOUT_S, IsolatedPlant
+        from cosim.plant.isolated import DEFAULT_TIMEOUT_S, IsolatedPlant
 
         return IsolatedPlant(plant, plant_interface, kind=interface, rtol=rtol,
-                             instance_name=instance_name, timeout_s=timeout_s or DEFAULT_TIMEOUT_S)
+                             instance_name=instance_name, timeout_s=timeout_s or DEFAULT_TIMEOUT_S,
+                             event_tol_s=event_tol_s, integrator=integrator)
     return FmuPlant(plant, plant_interface, kind=interface, rtol=rtol,
-                    instance_name=instance_name)
+                    instance_name=instance_name, event_tol_s=event_tol_s, integrator=integrator)
 
 
 def run_on(
@@ -206,6 +219,8 @@ def run_on(
         "scenario": sc.describe(), "step_s": step_s, "start_s": start_s, "stop_s": stop_s,
         # the master's rtol drives CVode (ME); a CS FMU integrates with its own tolerances
         "rtol": plant.rtol if plant.kind == "me" else None,
+        "event_tol_s": plant.event_tol_s if plant.kind == "me" else None,
+        "integrator": plant.integrator if plant.kind == "me" else None,
         "voltage_limit_V": ctrl.u_limit_V, "linear_model": model.source,
         "design_parameters": params.as_dict(), "plant_parameters": plant_parameters or {},
         # result.csv keeps every record_every-th step; the metrics are of every step
@@ -221,7 +236,13 @@ def run_on(
     return RunResult(
         trajectory=traj, metrics=metrics, table_ii=checks,
         gains=ctrl.gains, config=config, status=traj.status, message=traj.message,
+        events=_copy(getattr(plant, "events", None)),
     )
+
+
+def _copy(events: list | None) -> list | None:
+    """The plant's list is its own, cleared at its next start (a sweep reuses the plant)."""
+    return None if events is None else list(events)
 
 
 def mapped_plant(plant_map: str | Path, plant: str | Path | None = None,
@@ -231,7 +252,7 @@ def mapped_plant(plant_map: str | Path, plant: str | Path | None = None,
     kind = interface or pm.interface
     source = pm.linear_model
     if source == "auto":
-        from cosim.plant_check import inspect_plant
+        from cosim.plant.check import inspect_plant
 
         has_me = "me" in inspect_plant(pm.fmu, pm.plant, kind).interfaces
         source = "matrices" if pm.matrices is not None else "fmu" if has_me else "analytic"
@@ -239,7 +260,7 @@ def mapped_plant(plant_map: str | Path, plant: str | Path | None = None,
     if source == "matrices":
         model = pm.matrices
     elif source == "fmu":
-        from cosim.linearise import linearise_fmu
+        from cosim.plant.linearise import linearise_fmu
 
         model = linearise_fmu(pm.fmu, pm.plant, mass_kg=design.Ms if pm.plant.mass else None)
     else:
@@ -258,15 +279,19 @@ def run(
     plant_map: str | Path | None = None,
     isolate: bool | None = None,
     timeout_s: float | None = None,
+    event_tol_s: float = EVENT_TOL_S,
+    integrator: str = "dopri5",
     **options,
 ) -> RunResult:
     """Run one closed-loop co-simulation and, with out_dir, write its files there.
 
     plant: an FMU with the project's interface; default, the project's own (FMI 2) FMU.
-    plant_map: a TOML plant map (see cosim.plant_map) for an FMU with other names, units or
+    plant_map: a TOML plant map (see cosim.plant.map) for an FMU with other names, units or
     conventions; `plant` then overrides the map's FMU. The gains come from the mapped plant's
     own linear model.
-    interface: "cs" (Co-Simulation, default) or "me" (Model Exchange, CVode at rtol).
+    interface: "cs" (Co-Simulation, default) or "me" (Model Exchange: the compiled driver
+    with `integrator` "dopri5" (default) or "cvode" (stiff) at rtol, dopri5's state events
+    located to event_tol_s; see cosim.plant.model_exchange).
     options: those of `run_on` (controller, scenario, step_s, stop_s, start_s, voltage_limit
     — clip |V_coil − Vo| to Table II's 3·Io·Rc —, observer_gain, integral_weight,
     scenario_options, plant_parameters).
@@ -289,10 +314,12 @@ def run(
         options = {"model": model, "design_parameters": pm.design_parameters(), **options}
         opened = open_plant(pm.fmu, kind, rtol, plant_interface=pm.plant,
                             isolate=pm.isolate if isolate is None else isolate,
-                            timeout_s=timeout_s if timeout_s is not None else pm.timeout_s)
+                            timeout_s=timeout_s if timeout_s is not None else pm.timeout_s,
+                            event_tol_s=event_tol_s, integrator=integrator)
     else:
         opened = open_plant(plant, interface or "cs", rtol, isolate=bool(isolate),
-                            timeout_s=timeout_s)
+                            timeout_s=timeout_s, event_tol_s=event_tol_s,
+                            integrator=integrator)
     with opened as p:
         result = run_on(p, **options)
     if plant_map is not None:

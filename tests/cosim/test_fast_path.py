@@ -14,10 +14,10 @@ from faults import FAULT_INTERFACE, fault_fmus_in, fault_parameters
 
 from controllers import design_controller, paper_model
 from cosim.errors import ConfigError, SimulationError
-from cosim.interface import own_plant_interface
 from cosim.master import CHUNK_STEPS, COLUMNS, Trajectory, simulate
 from cosim.metrics import compute_metrics
 from cosim.plant import FmuPlant
+from cosim.plant.roles import own_plant_interface
 from cosim.scenarios import make_scenario
 from fmu.parameters import PAPER
 

@@ -19,7 +19,7 @@ from faults import (
     fault_fmus_in,
 )
 
-from cosim.plant_load import elf_problem, load_in_child
+from cosim.plant.load import elf_problem, load_in_child
 
 ROOT = Path(__file__).resolve().parents[2]
 LIBRARY = f"binaries/{fmpy.platform}/MaglevSuspension{fmpy.sharedLibraryExtension}"

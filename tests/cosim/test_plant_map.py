@@ -12,9 +12,9 @@ from plant_maps import project_map
 from controllers import lqr_gain, paper_model
 from cosim import run
 from cosim.errors import ConfigError, PlantError
-from cosim.interface import own_plant_interface
-from cosim.linearise import linearise_fmu
-from cosim.plant_map import load_plant_map
+from cosim.plant.linearise import linearise_fmu
+from cosim.plant.map import load_plant_map
+from cosim.plant.roles import own_plant_interface
 from fmu.parameters import PAPER
 
 THIRD_PARTY = Path(__file__).parent / "third_party"
@@ -232,10 +232,10 @@ def test_third_party_plant_stays_on_its_committed_reference(third_party_map):
     assert check.passed, check.summary()
 
 
-def test_model_exchange_with_event_indicators_is_refused(fmus, tmp_path):
+def test_model_exchange_with_event_indicators_is_accepted(fmus, tmp_path):
     import zipfile
 
-    from cosim.plant_check import inspect_plant
+    from cosim.plant.check import inspect_plant
 
     evented = tmp_path / "Evented.fmu"
     with zipfile.ZipFile(fmus.fmi2) as src, zipfile.ZipFile(evented, "w") as dst:
@@ -246,6 +246,6 @@ def test_model_exchange_with_event_indicators_is_refused(fmus, tmp_path):
                                     b'numberOfEventIndicators="1"')
                 assert b'numberOfEventIndicators="1"' in data
             dst.writestr(item, data)
-    report = inspect_plant(evented, own_plant_interface(PAPER), "me")
-    assert any("1 event indicator(s)" in p and "--interface cs" in p for p in report.problems)
+    # the Model Exchange driver handles events (cosim.plant.model_exchange)
+    assert not inspect_plant(evented, own_plant_interface(PAPER), "me").problems
     assert not inspect_plant(evented, own_plant_interface(PAPER), "cs").problems

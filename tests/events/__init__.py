@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cosim.interface import OperatingPoint, PlantInterface, Signal
+from cosim.plant.roles import OperatingPoint, PlantInterface, Signal
 from fmu.builder import FmuPaths, build_fmus
 from fmu.parameters import PAPER
 from fmu.source_fmu import ModelSource

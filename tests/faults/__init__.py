@@ -14,7 +14,7 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from cosim.interface import OperatingPoint, PlantInterface, Signal
+from cosim.plant.roles import OperatingPoint, PlantInterface, Signal
 from fmu.builder import _output_to
 
 MODEL_IDENTIFIER = "MaglevFaults"
@@ -95,7 +95,7 @@ class FaultFmus:
 
     fmu: Path  # MaglevFaults.fmu
     # a library the dynamic loader refuses although its ELF header passes the header check
-    # (cosim.plant_load): the OS ABI byte says FreeBSD, so loading fails in FMPy itself
+    # (cosim.plant.load): the OS ABI byte says FreeBSD, so loading fails in FMPy itself
     bad_library: Path
 
 

@@ -32,7 +32,7 @@ from fmu_harness import open_plant, rhs
 from scipy.integrate import solve_ivp
 
 from cosim.errors import PlantError
-from cosim.interface import own_plant_interface
+from cosim.plant.roles import own_plant_interface
 from cosim.run import open_plant as open_master_plant
 from cosim.run import run_on
 from fmu.parameters import PAPER

@@ -13,11 +13,11 @@ from pathlib import Path
 import fmpy
 from fmpy import read_model_description
 
-from cosim.archive import check_archive_safety
 from cosim.errors import PlantError
-from cosim.interface import INPUT_ROLES, OUTPUT_ROLES, PlantInterface
-from cosim.plant_load import library_problem
-from cosim.units import role_conversion
+from cosim.plant.archive import check_archive_safety
+from cosim.plant.load import library_problem
+from cosim.plant.roles import INPUT_ROLES, OUTPUT_ROLES, PlantInterface
+from cosim.plant.units import role_conversion
 
 
 @dataclass(frozen=True)
@@ -107,11 +107,6 @@ def inspect_plant(fmu: str | Path, interface: PlantInterface, kind: str) -> Plan
         binary = _binary_problem(fmu, md, kind)
         if binary:
             report.problems.append(binary)
-    if kind == "me" and md.numberOfEventIndicators:
-        report.problems.append(
-            f"{fmu.name} has {md.numberOfEventIndicators} event indicator(s); the master's "
-            "Model Exchange integration handles no events, so it would integrate it wrongly: "
-            "run it with --interface cs" + ("" if md.coSimulation else " (export a CS FMU)"))
     variables = {v.name: v for v in md.modelVariables}
     units = {u.name: u for u in md.unitDefinitions}
     signals = {**interface.inputs(), **interface.outputs()}

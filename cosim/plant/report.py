@@ -1,7 +1,7 @@
 """`maglev-cosim check-plant MAP.toml|FMU`: each role, its variable, and every problem found.
 
-The archive and model description are checked first (cosim.plant_check); if they pass, the FMU
-is loaded and instantiated in a child process (cosim.plant_load), as a run would open it, and
+The archive and model description are checked first (cosim.plant.check); if they pass, the FMU
+is loaded and instantiated in a child process (cosim.plant.load), as a run would open it, and
 what that says (a refusal, a crash, the FMU's own log) is part of the report.
 """
 
@@ -10,10 +10,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from cosim.errors import PlantError
-from cosim.interface import own_plant_interface
-from cosim.plant_check import PlantReport, inspect_plant
-from cosim.plant_load import LoadCheck, load_in_child
-from cosim.plant_map import load_plant_map
+from cosim.plant.check import PlantReport, inspect_plant
+from cosim.plant.load import LoadCheck, load_in_child
+from cosim.plant.map import load_plant_map
+from cosim.plant.roles import own_plant_interface
 from fmu.parameters import PAPER
 
 _NAMES = {"cs": "Co-Simulation", "me": "Model Exchange"}

@@ -1,17 +1,17 @@
 """Whether a plant FMU's binary loads here: its ELF header, then a real load in a child process.
 
-The archive and model description checks (cosim.archive, cosim.plant_check) cannot see that the
-shared library is for another machine, empty, a text file, or refuses the model description's
-GUID; the dynamic loader then reports some of these misleadingly (a library for another machine
-is "cannot open shared object file: No such file or directory") and names a temporary folder
-that is gone by the time the user reads it. So:
+The archive and model description checks (cosim.plant.archive, cosim.plant.check) cannot see
+that the shared library is for another machine, empty, a text file, or refuses the model
+description's GUID; the dynamic loader then reports some of these misleadingly (a library for
+another machine is "cannot open shared object file: No such file or directory") and names a
+temporary folder that is gone by the time the user reads it. So:
 
 - `library_problem` reads the library's ELF header from the archive (Linux; a few fixed fields,
   see elf(5)) and names what is wrong with it: empty, not ELF (text or other bytes), 32/64-bit,
   byte order, machine, not a shared object. `inspect_plant` uses it, so `run` and
   `check-plant` both refuse such a binary before extracting anything.
-- `load_in_child` opens the plant in a child process (cosim.isolated, the same `FmuPlant` a run
-  uses): the library is loaded and instantiated, so a GUID the binary rejects, a missing
+- `load_in_child` opens the plant in a child process (cosim.plant.isolated, the same `FmuPlant`
+  a run uses): the library is loaded and instantiated, so a GUID the binary rejects, a missing
   symbol or dependency, or a crash in instantiate is reported, with the FMU's own log, and
   cannot take the checker down. It detects a wrong GUID only if the FMU checks it (FMI asks it
   to; the project's plant does, and says so in its log): FMPy passes the model description's
@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from cosim.errors import CosimError
-from cosim.interface import PlantInterface
+from cosim.plant.roles import PlantInterface
 
 # e_machine values (elf(5), the System V ABI registry) of the machines FMUs are built for
 _MACHINES = {3: "x86 (32-bit)", 8: "MIPS", 20: "PowerPC", 21: "PowerPC 64", 22: "IBM S/390",
@@ -180,7 +180,7 @@ def load_in_child(fmu: str | os.PathLike, interface: PlantInterface, kind: str,
                   instance_name: str = "plant", timeout_s: float | None = None) -> LoadCheck:
     """Open the plant as a run would (FmuPlant: extract, load the library, instantiate) in a
     child process, then close it; a crash, hang or refusal there is the problem reported."""
-    from cosim.isolated import DEFAULT_TIMEOUT_S, IsolatedPlant
+    from cosim.plant.isolated import DEFAULT_TIMEOUT_S, IsolatedPlant
 
     try:
         plant = IsolatedPlant(fmu, interface, kind=kind, instance_name=instance_name,
