@@ -1,6 +1,6 @@
 """The source-FMU layout of MaglevSuspension for FMI 2.0 or 3.0: model description (from the
-variable table), C sources, FMI headers copied from FMPy, start_values.h and, for FMI 3,
-buildDescription.xml. `fmu.builder` compiles it.
+variable table), C sources, FMI headers copied from FMPy, the generated start_values.h and
+variables.h and, for FMI 3, buildDescription.xml. `fmu.builder` compiles it.
 
 A model is its folder (config.h, model.c) and its variable table, a `ModelSource`; the FMI
 plumbing in fmu/src is shared. `plant_source()` is the project's plant; a variant plant (the
@@ -20,6 +20,7 @@ from xml.etree import ElementTree as ET
 from fmu.variables import (
     DISPLAY_UNITS,
     LOG_CATEGORIES,
+    POSITIVE,
     UNITS,
     VARIABLES,
     Variable,
@@ -33,13 +34,16 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 MODEL_DIR = PACKAGE_DIR / "model"
 SRC_DIR = PACKAGE_DIR / "src"
 
-C_SOURCES = {2: ["model.c", "instance.c", "cosimulation.c", "fmi2Functions.c"],
-             3: ["model.c", "instance.c", "cosimulation.c", "fmi3Functions.c"]}
+C_SOURCES = {2: ["model.c", "instance.c", "fmustate.c", "cosimulation.c", "fmi2Functions.c"],
+             3: ["model.c", "instance.c", "fmustate.c", "cosimulation.c", "fmi3Functions.c"]}
 FMI_HEADERS = {2: ["fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"],
                3: ["fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h"]}
 
-DESCRIPTION = ("Nonlinear EMS maglev suspension (Yang, Zolotas, Chen et al.), corrected "
-               "equations of MODEL.md")
+DESCRIPTION = ("Nonlinear EMS maglev suspension: one electromagnet under a rail, states coil "
+               "current I, vertical velocity Z_dot and air gap G, driven by the coil voltage, "
+               "the rail's vertical velocity and the suspended mass (after Yang, Zolotas, Chen "
+               "et al., Disturbance observer based control for nonlinear MAGLEV suspension "
+               "system, with the motional EMF carrying the factor I)")
 
 
 class FmuBuildError(RuntimeError):
@@ -51,20 +55,25 @@ class ModelSource:
     """One model of the shared FMI plumbing: `model_dir` holds its config.h and model.c,
     `variables` its interface. `event_indicators` names the variables whose values are the
     event indicators, in the order of getEventIndicators (FMI 3 lists them by value reference,
-    FMI 2 only counts them). `build_inputs`: further files whose change must change the
-    instantiation token (the module that defines the table, say)."""
+    FMI 2 only counts them). `directional_derivatives`: model.c implements
+    getPartialDerivative (config.h's PROVIDES_DIRECTIONAL_DERIVATIVE must agree).
+    `build_inputs`: further files whose change must change the instantiation token (the module
+    that defines the table, say). Every model can get, set and serialize its FMU state: the
+    shared plumbing does it (fmu/src/fmustate.c)."""
 
     identifier: str
     model_dir: Path
     variables: tuple[Variable, ...]
     description: str
     event_indicators: tuple[str, ...] = ()
+    directional_derivatives: bool = False
     build_inputs: tuple[Path, ...] = ()
 
 
 def plant_source() -> ModelSource:
     """The project's plant (read when called, so that a test may point MODEL_DIR elsewhere)."""
-    return ModelSource(MODEL_IDENTIFIER, MODEL_DIR, VARIABLES, DESCRIPTION)
+    return ModelSource(MODEL_IDENTIFIER, MODEL_DIR, VARIABLES, DESCRIPTION,
+                       directional_derivatives=True)
 
 
 def _value_references(model: ModelSource) -> dict[str, int]:
@@ -89,6 +98,12 @@ def _value_references(model: ModelSource) -> dict[str, int]:
             f"variable(s) {list(model.event_indicators)}"
             + (f", of which {unknown} are not in its table" if unknown else "")
             + ": make them agree")
+    switch = re.search(r"#define\s+PROVIDES_DIRECTIONAL_DERIVATIVE\s+([01])\b", text)
+    if not switch or bool(int(switch.group(1))) != model.directional_derivatives:
+        raise FmuBuildError(
+            f"{config} defines PROVIDES_DIRECTIONAL_DERIVATIVE "
+            f"{switch.group(1) if switch else '(missing or not 0 or 1)'}, but {model.identifier} "
+            f"declares directional_derivatives={model.directional_derivatives}: make them agree")
     return {by_c_name[c]: vr for c, vr in declared.items()}
 
 
@@ -106,16 +121,26 @@ def _unit_definitions(parent: ET.Element) -> None:
             ET.SubElement(unit, "DisplayUnit", name=display, factor=_num(factor))
 
 
-def _common_header(root: ET.Element, version: int, identifier: str) -> None:
+def _capabilities(version: int, model: ModelSource) -> dict[str, str]:
+    """The attributes both interface types share: FMU state and derivatives."""
+    derivatives = "true" if model.directional_derivatives else "false"
+    if version == 2:
+        return {"canNotUseMemoryManagementFunctions": "true", "canGetAndSetFMUstate": "true",
+                "canSerializeFMUstate": "true", "providesDirectionalDerivative": derivatives}
+    return {"canGetAndSetFMUState": "true", "canSerializeFMUState": "true",
+            "providesDirectionalDerivatives": derivatives,
+            "providesAdjointDerivatives": derivatives}
+
+
+def _common_header(root: ET.Element, version: int, model: ModelSource) -> None:
     sources = C_SOURCES[version]
+    identifier = model.identifier
     me = ET.SubElement(root, "ModelExchange", modelIdentifier=identifier,
-                       canNotUseMemoryManagementFunctions="true")
+                       **_capabilities(version, model))
     cs = ET.SubElement(root, "CoSimulation", modelIdentifier=identifier,
                        canHandleVariableCommunicationStepSize="true",
-                       canNotUseMemoryManagementFunctions="true")
+                       **_capabilities(version, model))
     if version == 3:
-        for element in (me, cs):
-            del element.attrib["canNotUseMemoryManagementFunctions"]  # not in FMI 3
         cs.set("hasEventMode", "false")
     else:
         for element in (me, cs):
@@ -146,6 +171,10 @@ def _type_attributes(v: Variable, reference: dict[str, str]) -> dict[str, str]:
         attributes["unit"] = v.unit
     if v.display_unit:
         attributes["displayUnit"] = v.display_unit
+    if v.min is not None:
+        attributes["min"] = _num(v.min)
+    if v.max is not None:
+        attributes["max"] = _num(v.max)
     if v.start is not None:
         attributes["start"] = _num(v.start)
     if v.nominal is not None:
@@ -171,7 +200,7 @@ def _model_description(model: ModelSource, version: int, token: str, vrs: dict[s
         root = ET.Element("fmiModelDescription", fmiVersion="3.0", instantiationToken=token,
                           **common)
         ref = {v.name: str(vrs[v.name]) for v in ordered}
-    _common_header(root, version, model.identifier)
+    _common_header(root, version, model)
 
     variables = ET.SubElement(root, "ModelVariables")
     for v in ordered:
@@ -227,6 +256,35 @@ def _start_values_header(model: ModelSource, token: str) -> str:
     return "\n".join(lines + ["", "#endif", ""])
 
 
+def _c_double(x: float | None, default: str) -> str:
+    if x is None:
+        return default
+    return "DBL_MIN" if x == POSITIVE else repr(float(x))
+
+
+def _variables_header(model: ModelSource, vrs: dict[str, int]) -> str:
+    """Name, unit and bounds of every variable by value reference, for the FMU's messages and
+    its check of the values an importer sets (inputs and parameters)."""
+    lines = ["/* Generated by fmu/source_fmu.py from the variable table: do not edit. */",
+             "#ifndef VARIABLES_H", "#define VARIABLES_H", "", "#include <float.h>",
+             "#include <math.h>", "#include <stdbool.h>", "",
+             "/* unit: with a leading space, or empty; min and max as declared, else infinite */",
+             "typedef struct {", "    const char *name, *unit;", "    bool settable;",
+             "    double min, max;", "} VariableInfo;", "",
+             "static const VariableInfo VARIABLE_INFO[] = {"]
+    for v in sorted(model.variables, key=lambda v: vrs[v.name]):
+        unit = f" {v.unit}" if v.unit else ""
+        settable = "true" if v.causality in ("input", "parameter") else "false"
+        lines.append(f'    [{vrs[v.name]}] = {{"{v.name}", "{unit}", {settable}, '
+                     f'{_c_double(v.min, "-INFINITY")}, {_c_double(v.max, "INFINITY")}}},')
+    lines += ["};", "",
+              "static inline const VariableInfo *variableInfo(unsigned vr) {",
+              "    const unsigned n = sizeof(VARIABLE_INFO) / sizeof(VARIABLE_INFO[0]);",
+              "    return vr < n && VARIABLE_INFO[vr].name ? &VARIABLE_INFO[vr] : NULL;",
+              "}", "", "#endif", ""]
+    return "\n".join(lines)
+
+
 def _write_xml(element: ET.Element, path: Path) -> None:
     ET.indent(element)
     ET.ElementTree(element).write(path, encoding="UTF-8", xml_declaration=True)
@@ -268,6 +326,7 @@ def write_source_fmu(unzipdir: Path, version: int, model: ModelSource | None = N
     for name in FMI_HEADERS[version]:
         shutil.copy2(c_code / name, sources / name)
     (sources / "start_values.h").write_text(_start_values_header(model, token))
+    (sources / "variables.h").write_text(_variables_header(model, vrs))
     _write_xml(_model_description(model, version, token, vrs), unzipdir / "modelDescription.xml")
     if version == 3:
         _write_xml(_build_description(model.identifier), sources / "buildDescription.xml")

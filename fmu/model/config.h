@@ -1,14 +1,15 @@
-/* MaglevSuspension: the variables of the EMS maglev plant (docs: shared/reference/MODEL.md).
- * The value references here are read by fmu/source_fmu.py, which writes the model descriptions;
- * start values come from the generated start_values.h (fmu.parameters.PAPER). */
+/* MaglevSuspension: the variables of the EMS maglev plant. The value references here are read by
+ * fmu/source_fmu.py, which writes the model descriptions from the variable table
+ * (fmu/variables.py); start values come from the generated start_values.h (fmu.parameters). */
 #ifndef CONFIG_H
 #define CONFIG_H
 
 #include "start_values.h"
 
-#define N_STATES 3 /* I, Z_dot, G: the order of x = [i, z_dot, gap] in MODEL.md */
+#define N_STATES 3 /* I, Z_dot, G: the order of the project's x = [i, z_dot, gap] */
 #define N_EVENT_INDICATORS 0
 #define HAS_EVENTS 0 /* no discrete states: no state or time events */
+#define PROVIDES_DIRECTIONAL_DERIVATIVE 1 /* model.c: getPartialDerivative */
 
 typedef enum {
     vr_time = 0, /* the independent variable, held by the instance */
@@ -21,8 +22,8 @@ typedef enum {
     /* parameters (Table I) and calculated parameters */
     vr_Ms = 13, vr_Go = 14, vr_Rc = 15, vr_Lc = 16, vr_Io = 17, vr_Nc = 18, vr_Ap = 19,
     vr_Bo = 20, vr_g = 21, vr_Kb = 22, vr_Kf = 23,
-    /* co-simulation solver tolerances */
-    vr_rtol = 24, vr_atol = 25
+    /* co-simulation solver: tolerances and work budget per communication step */
+    vr_rtol = 24, vr_atol = 25, vr_max_steps = 26
 } ValueReference;
 
 typedef struct {
@@ -30,7 +31,7 @@ typedef struct {
     double G, I, Z_dot, B, F, Z_ddot;
     double der_I, der_Z_dot, der_G;
     double Ms, Go, Rc, Lc, Io, Nc, Ap, Bo, g, Kb, Kf;
-    double rtol, atol;
+    double rtol, atol, max_steps;
 } ModelData;
 
 #endif

@@ -17,8 +17,6 @@ static const double a[7][6] = {
 static const double e[7] = {71.0 / 57600,   0,           -71.0 / 16695, 71.0 / 1920,
                             -17253.0 / 339200, 22.0 / 525, -1.0 / 40};
 
-#define MAX_STEPS 1000000
-
 #if N_EVENT_INDICATORS > 0
 /* The quartic dense output of the Dormand-Prince pair (Shampine 1986, as in scipy's RK45):
  * x(t + θh) = x(t) + h Σ_j θ^(j+1) Σ_s P[s][j] k_s, exact at θ = 0 and, up to rounding, at 1. */
@@ -162,8 +160,27 @@ static bool timeEventDue(const ModelInstance *instance, double t) {
 }
 #endif
 
+/* The work budget max_steps ran out before tEnd: end the step at t, the last accepted point, with
+ * the values consistent there (FMI: fmiDiscard, with t the last successful time), so that the
+ * importer can restore the state it saved before the step and redo it shorter. */
+static Status discard(ModelInstance *instance, double tStart, double tEnd, double t,
+                      const double x[], double h) {
+    double dx[N_STATES];
+    if (derivatives(instance, t, x, dx) > Warning) { /* x was accepted: the model took it */
+        logError(instance, "%s", instance->problem);
+        return finish(instance, Error);
+    }
+    instance->time = t;
+    instance->isDirty = false;
+    instance->stepSize = h;
+    logDiscard(instance, "t = %.9g s: the communication step from %.9g s to %.9g s needs more "
+               "than max_steps = %g solver steps; it is discarded here: redo it shorter from "
+               "the FMU state saved before it", t, tStart, tEnd, instance->data.max_steps);
+    return Discard;
+}
+
 Status doStep(ModelInstance *instance, double H) {
-    const double tEnd = instance->time + H;
+    const double tStart = instance->time, tEnd = tStart + H;
     double t = instance->time, x[N_STATES], xNew[N_STATES], k[7][N_STATES], nominals[N_STATES];
     getContinuousStates(instance, x);
     getNominals(instance, nominals);
@@ -180,7 +197,7 @@ Status doStep(ModelInstance *instance, double H) {
     double h = instance->stepSize > 0 ? instance->stepSize : H;
     char stageProblem[sizeof(instance->problem)] = "";
 
-    for (int n = 0; t < tEnd; n++) {
+    for (long n = 1; t < tEnd; n++) { /* n: solver steps so far, accepted or rejected */
         double tStop = tEnd;
 #if HAS_EVENTS
         /* Land on a time event inside the step; one within the tolerance of tEnd is taken at
@@ -232,7 +249,7 @@ Status doStep(ModelInstance *instance, double H) {
         } else {
             h = hs * (isfinite(err) ? fmax(0.2, 0.9 * pow(err, -0.2)) : 0.25);
         }
-        if (h < 1e-14 * fmax(1, fabs(t)) || n >= MAX_STEPS) {
+        if (h < 1e-14 * fmax(1, fabs(t))) {
             if (stageProblem[0]) {
                 logError(instance, "%s", stageProblem);
             } else {
@@ -240,6 +257,9 @@ Status doStep(ModelInstance *instance, double H) {
                          "(step size %g s)", t, instance->data.rtol, instance->data.atol, h);
             }
             return finish(instance, Error);
+        }
+        if (t < tEnd && n >= instance->data.max_steps) {
+            return discard(instance, tStart, tEnd, t, x, h);
         }
     }
     instance->stepSize = h;

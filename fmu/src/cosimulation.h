@@ -13,7 +13,9 @@
 #include "instance.h"
 
 /* Integrate from instance->time to instance->time + h, ending exactly on the communication
- * point. On failure the problem is logged and the instance enters ModelError. */
+ * point. On failure the problem is logged and the instance enters ModelError. A step that needs
+ * more than max_steps solver steps ends early with Discard (logged), the instance still in Step
+ * Mode at the last accepted time: the importer restores a saved FMU state and redoes it shorter. */
 Status doStep(ModelInstance *instance, double h);
 
 #endif

@@ -183,55 +183,62 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     return (fmi2Status)unknownValueReferences(instance, "String", nvr);
 }
 
-/* canGetAndSetFMUstate, canSerializeFMUstate, providesDirectionalDerivative are false */
+/* canGetAndSetFMUstate, canSerializeFMUstate: in every state, the error state included (the
+ * state machines of FMI 2.0.4, 3.2.3 and 4.2.4), so that a master can roll back out of it */
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    (void)FMUstate;
-    return unsupported(c, "fmi2GetFMUstate");
+    BEGIN("fmi2GetFMUstate", ANY_STATE);
+    return (fmi2Status)getFMUState(instance, "fmi2GetFMUstate", FMUstate);
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
-    (void)FMUstate;
-    return unsupported(c, "fmi2SetFMUstate");
+    BEGIN("fmi2SetFMUstate", ANY_STATE);
+    return (fmi2Status)setFMUState(instance, "fmi2SetFMUstate", FMUstate);
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    (void)FMUstate;
-    return unsupported(c, "fmi2FreeFMUstate");
+    BEGIN("fmi2FreeFMUstate", ANY_STATE);
+    freeFMUState(FMUstate);
+    return fmi2OK;
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
+    BEGIN("fmi2SerializedFMUstateSize", ANY_STATE);
     (void)FMUstate;
-    (void)size;
-    return unsupported(c, "fmi2SerializedFMUstateSize");
+    *size = serializedFMUStateSize();
+    return fmi2OK;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte bytes[],
                                  size_t size) {
-    (void)FMUstate;
-    (void)bytes;
-    (void)size;
-    return unsupported(c, "fmi2SerializeFMUstate");
+    BEGIN("fmi2SerializeFMUstate", ANY_STATE);
+    return (fmi2Status)serializeFMUState(instance, "fmi2SerializeFMUstate", FMUstate, bytes,
+                                         size);
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size,
                                    fmi2FMUstate *FMUstate) {
-    (void)bytes;
-    (void)size;
-    (void)FMUstate;
-    return unsupported(c, "fmi2DeSerializeFMUstate");
+    BEGIN("fmi2DeSerializeFMUstate", ANY_STATE);
+    return (fmi2Status)deserializeFMUState(instance, "fmi2DeSerializeFMUstate", bytes, size,
+                                           FMUstate);
 }
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown[],
                                         size_t nUnknown, const fmi2ValueReference vKnown[],
                                         size_t nKnown, const fmi2Real dvKnown[],
                                         fmi2Real dvUnknown[]) {
+#if PROVIDES_DIRECTIONAL_DERIVATIVE
+    BEGIN("fmi2GetDirectionalDerivative", GETTERS); /* where getters are legal */
+    return (fmi2Status)directionalDerivative(instance, vUnknown, nUnknown, vKnown, nKnown,
+                                             dvKnown, dvUnknown);
+#else
     (void)vUnknown;
     (void)nUnknown;
     (void)vKnown;
     (void)nKnown;
     (void)dvKnown;
     (void)dvUnknown;
-    return unsupported(c, "fmi2GetDirectionalDerivative");
+    return unsupported(c, "fmi2GetDirectionalDerivative"); /* providesDirectionalDerivative */
+#endif
 }
 
 /* ---- Model Exchange ---- */
@@ -393,10 +400,17 @@ fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *va
     return unsupported(c, "fmi2GetStatus");
 }
 
+/* After a discarded step (FMI 2.0.4, 4.2.3): where it ended, and that the FMU does not ask to
+ * terminate; the master restores a saved state and redoes the step shorter. */
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    (void)s;
-    (void)value;
-    return unsupported(c, "fmi2GetRealStatus");
+    BEGIN_FOR("fmi2GetRealStatus", StepMode | Terminated | ModelError, CoSimulation);
+    if (s != fmi2LastSuccessfulTime) {
+        logError(instance, "fmi2GetRealStatus: status kind %d has no Real value (only "
+                 "fmi2LastSuccessfulTime has)", (int)s);
+        return (fmi2Status)finish(instance, Error);
+    }
+    *value = instance->time;
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
@@ -406,9 +420,14 @@ fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Int
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    (void)s;
-    (void)value;
-    return unsupported(c, "fmi2GetBooleanStatus");
+    BEGIN_FOR("fmi2GetBooleanStatus", StepMode | Terminated | ModelError, CoSimulation);
+    if (s != fmi2Terminated) {
+        logError(instance, "fmi2GetBooleanStatus: status kind %d has no Boolean value (only "
+                 "fmi2Terminated has)", (int)s);
+        return (fmi2Status)finish(instance, Error);
+    }
+    *value = fmi2False; /* a discarded step may be redone: the FMU never asks to end the run */
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {

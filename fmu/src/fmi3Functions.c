@@ -289,49 +289,72 @@ fmi3Status fmi3GetVariableDependencies(fmi3Instance c, fmi3ValueReference depend
     return unsupported(c, "fmi3GetVariableDependencies");
 }
 
-/* canGetAndSetFMUState, canSerializeFMUState, providesDirectionalDerivative,
- * providesAdjointDerivatives are false */
+/* canGetAndSetFMUState, canSerializeFMUState: in every state, the error state included (FMI
+ * 3.0, 3.2 and 4.2 state machines), so that an importer can roll back out of it */
 fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *FMUState) {
-    (void)FMUState;
-    return unsupported(c, "fmi3GetFMUState");
+    BEGIN("fmi3GetFMUState", ANY_STATE);
+    return (fmi3Status)getFMUState(instance, "fmi3GetFMUState", FMUState);
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState FMUState) {
-    (void)FMUState;
-    return unsupported(c, "fmi3SetFMUState");
+    BEGIN("fmi3SetFMUState", ANY_STATE);
+    return (fmi3Status)setFMUState(instance, "fmi3SetFMUState", FMUState);
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *FMUState) {
-    (void)FMUState;
-    return unsupported(c, "fmi3FreeFMUState");
+    BEGIN("fmi3FreeFMUState", ANY_STATE);
+    freeFMUState(FMUState);
+    return fmi3OK;
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState FMUState, size_t *size) {
+    BEGIN("fmi3SerializedFMUStateSize", ANY_STATE);
     (void)FMUState;
-    (void)size;
-    return unsupported(c, "fmi3SerializedFMUStateSize");
+    *size = serializedFMUStateSize();
+    return fmi3OK;
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState FMUState,
                                  fmi3Byte serializedState[], size_t size) {
-    (void)FMUState;
-    (void)serializedState;
-    (void)size;
-    return unsupported(c, "fmi3SerializeFMUState");
+    BEGIN("fmi3SerializeFMUState", ANY_STATE);
+    return (fmi3Status)serializeFMUState(instance, "fmi3SerializeFMUState", FMUState,
+                                         serializedState, size);
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte serializedState[],
                                    size_t size, fmi3FMUState *FMUState) {
-    (void)serializedState;
-    (void)size;
-    (void)FMUState;
-    return unsupported(c, "fmi3DeserializeFMUState");
+    BEGIN("fmi3DeserializeFMUState", ANY_STATE);
+    return (fmi3Status)deserializeFMUState(instance, "fmi3DeserializeFMUState", serializedState,
+                                           size, FMUState);
 }
+
+#if PROVIDES_DIRECTIONAL_DERIVATIVE
+/* FMI 3.0: after instantiation, where getters are legal */
+#define DERIVATIVE_STATES (GETTERS & ~Instantiated)
+
+/* every variable is a scalar: one seed per known, one sensitivity per unknown (or, adjoint,
+ * one seed per unknown, one sensitivity per known) */
+static bool scalarSizes(ModelInstance *instance, const char *f, size_t nSeed, size_t seeds,
+                        size_t nSensitivity, size_t sensitivities) {
+    if (nSeed == seeds && nSensitivity == sensitivities) return true;
+    logError(instance, "%s: nSeed = %zu and nSensitivity = %zu, expected %zu and %zu for "
+             "scalar variables", f, nSeed, nSensitivity, seeds, sensitivities);
+    finish(instance, Error);
+    return false;
+}
+#endif
 
 fmi3Status fmi3GetDirectionalDerivative(fmi3Instance c, const fmi3ValueReference unknowns[],
                                         size_t nUnknowns, const fmi3ValueReference knowns[],
                                         size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
                                         fmi3Float64 sensitivity[], size_t nSensitivity) {
+#if PROVIDES_DIRECTIONAL_DERIVATIVE
+    const char *f = "fmi3GetDirectionalDerivative";
+    BEGIN(f, DERIVATIVE_STATES);
+    if (!scalarSizes(instance, f, nSeed, nKnowns, nSensitivity, nUnknowns)) return fmi3Error;
+    return (fmi3Status)directionalDerivative(instance, unknowns, nUnknowns, knowns, nKnowns, seed,
+                                             sensitivity);
+#else
     (void)unknowns;
     (void)nUnknowns;
     (void)knowns;
@@ -340,13 +363,21 @@ fmi3Status fmi3GetDirectionalDerivative(fmi3Instance c, const fmi3ValueReference
     (void)nSeed;
     (void)sensitivity;
     (void)nSensitivity;
-    return unsupported(c, "fmi3GetDirectionalDerivative");
+    return unsupported(c, "fmi3GetDirectionalDerivative"); /* providesDirectionalDerivatives */
+#endif
 }
 
 fmi3Status fmi3GetAdjointDerivative(fmi3Instance c, const fmi3ValueReference unknowns[],
                                     size_t nUnknowns, const fmi3ValueReference knowns[],
                                     size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
                                     fmi3Float64 sensitivity[], size_t nSensitivity) {
+#if PROVIDES_DIRECTIONAL_DERIVATIVE
+    const char *f = "fmi3GetAdjointDerivative";
+    BEGIN(f, DERIVATIVE_STATES);
+    if (!scalarSizes(instance, f, nSeed, nUnknowns, nSensitivity, nKnowns)) return fmi3Error;
+    return (fmi3Status)adjointDerivative(instance, unknowns, nUnknowns, knowns, nKnowns, seed,
+                                         sensitivity);
+#else
     (void)unknowns;
     (void)nUnknowns;
     (void)knowns;
@@ -355,7 +386,8 @@ fmi3Status fmi3GetAdjointDerivative(fmi3Instance c, const fmi3ValueReference unk
     (void)nSeed;
     (void)sensitivity;
     (void)nSensitivity;
-    return unsupported(c, "fmi3GetAdjointDerivative");
+    return unsupported(c, "fmi3GetAdjointDerivative"); /* providesAdjointDerivatives */
+#endif
 }
 
 /* no structural parameters, hence no configuration mode */
@@ -608,9 +640,9 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 currentCommunicationPoint,
     }
     instance->time = currentCommunicationPoint;
     const Status status = doStep(instance, communicationStepSize);
-    if (status > Warning) {
+    if (status > Discard) {
         *terminateSimulation = fmi3True;
-    } else {
+    } else { /* a discarded step ends early, where the solver's work budget ran out */
         *lastSuccessfulTime = instance->time;
     }
     return (fmi3Status)status;

@@ -1,10 +1,12 @@
 /* FMI-version-neutral plumbing: instance life cycle, logging, state checks, get/set loops. */
+#include <float.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "instance.h"
+#include "variables.h"
 
 ModelInstance *createModelInstance(const char *instanceName, InterfaceType type, LogFunction log,
                                    void *environment, bool loggingOn) {
@@ -21,9 +23,9 @@ ModelInstance *createModelInstance(const char *instanceName, InterfaceType type,
     instance->log = log;
     instance->environment = environment;
     instance->logEvents = loggingOn;
-    /* Errors are reported unless the importer switches the category off explicitly: a silent
-     * fmiError leaves the user guessing. */
-    instance->logStatusError = true;
+    /* Errors and discarded steps are reported unless the importer switches their categories
+     * off explicitly: a silent fmiError or fmiDiscard leaves the user guessing. */
+    instance->logStatusDiscard = instance->logStatusError = true;
     reset(instance);
     return instance;
 }
@@ -48,6 +50,14 @@ void logEvent(ModelInstance *instance, const char *format, ...) {
     va_list args;
     va_start(args, format);
     logMessage(instance, OK, "logEvents", format, args);
+    va_end(args);
+}
+
+void logDiscard(ModelInstance *instance, const char *format, ...) {
+    if (!instance->logStatusDiscard) return;
+    va_list args;
+    va_start(args, format);
+    logMessage(instance, Discard, "logStatusDiscard", format, args);
     va_end(args);
 }
 
@@ -82,17 +92,19 @@ bool allowedIn(ModelInstance *instance, const char *f, int states) {
 Status setDebugLogging(ModelInstance *instance, bool loggingOn, size_t nCategories,
                        const char *const categories[]) {
     if (nCategories == 0) {
-        instance->logEvents = instance->logStatusError = loggingOn;
+        instance->logEvents = instance->logStatusDiscard = instance->logStatusError = loggingOn;
         return OK;
     }
     for (size_t i = 0; i < nCategories; i++) {
         if (categories[i] && strcmp(categories[i], "logEvents") == 0) {
             instance->logEvents = loggingOn;
+        } else if (categories[i] && strcmp(categories[i], "logStatusDiscard") == 0) {
+            instance->logStatusDiscard = loggingOn;
         } else if (categories[i] && strcmp(categories[i], "logStatusError") == 0) {
             instance->logStatusError = loggingOn;
         } else {
-            logError(instance, "unknown log category \"%s\" (known: logEvents, logStatusError)",
-                     categories[i] ? categories[i] : "(null)");
+            logError(instance, "unknown log category \"%s\" (known: logEvents, "
+                     "logStatusDiscard, logStatusError)", categories[i] ? categories[i] : "(null)");
             return Error;
         }
     }
@@ -177,10 +189,34 @@ Status getFloat64s(ModelInstance *instance, const unsigned vr[], size_t nvr, dou
     return OK;
 }
 
+/* A value an importer sets must be a number within the variable's declared min and max
+ * (variables.h, generated from the variable table); a min of DBL_MIN stands for "> 0", which
+ * FMI's inclusive bounds cannot say. Variables that cannot be set are left to setFloat64. */
+static bool withinBounds(ModelInstance *instance, unsigned vr, double value) {
+    const VariableInfo *b = variableInfo(vr);
+    if (!b || !b->settable) return true;
+    if (isnan(value) || isinf(value)) {
+        logError(instance, "%s = %g%s is not a finite number", b->name, value, b->unit);
+    } else if (value < b->min && b->min == DBL_MIN) {
+        logError(instance, "%s = %g%s is out of bounds: it must be > 0 (min = %g%s)", b->name,
+                 value, b->unit, b->min, b->unit);
+    } else if (value < b->min) {
+        logError(instance, "%s = %g%s is below its minimum %g%s", b->name, value, b->unit,
+                 b->min, b->unit);
+    } else if (value > b->max) {
+        logError(instance, "%s = %g%s is above its maximum %g%s", b->name, value, b->unit,
+                 b->max, b->unit);
+    } else {
+        return true;
+    }
+    return false;
+}
+
 Status setFloat64s(ModelInstance *instance, const unsigned vr[], size_t nvr,
                    const double values[]) {
     for (size_t i = 0; i < nvr; i++) {
-        if (setFloat64(instance, (ValueReference)vr[i], values[i]) > Warning) {
+        if (!withinBounds(instance, vr[i], values[i])
+            || setFloat64(instance, (ValueReference)vr[i], values[i]) > Warning) {
             return finish(instance, Error);
         }
     }
@@ -193,6 +229,49 @@ Status unknownValueReferences(ModelInstance *instance, const char *type, size_t 
     logError(instance, "the model has no variables of type %s", type);
     return finish(instance, Error);
 }
+
+#if PROVIDES_DIRECTIONAL_DERIVATIVE
+/* Both from the partials ∂unknown_i/∂known_j at the current values. */
+Status directionalDerivative(ModelInstance *instance, const unsigned unknowns[],
+                             size_t nUnknowns, const unsigned knowns[], size_t nKnowns,
+                             const double seed[], double sensitivity[]) {
+    Status status = updateValues(instance);
+    if (status > Warning) return status;
+    for (size_t i = 0; i < nUnknowns; i++) {
+        double sum = 0;
+        for (size_t j = 0; j < nKnowns; j++) {
+            double partial;
+            if (getPartialDerivative(instance, (ValueReference)unknowns[i],
+                                     (ValueReference)knowns[j], &partial) > Warning) {
+                return finish(instance, Error);
+            }
+            sum += partial * seed[j];
+        }
+        sensitivity[i] = sum;
+    }
+    return OK;
+}
+
+Status adjointDerivative(ModelInstance *instance, const unsigned unknowns[],
+                         size_t nUnknowns, const unsigned knowns[], size_t nKnowns,
+                         const double seed[], double sensitivity[]) {
+    Status status = updateValues(instance);
+    if (status > Warning) return status;
+    for (size_t j = 0; j < nKnowns; j++) {
+        double sum = 0;
+        for (size_t i = 0; i < nUnknowns; i++) {
+            double partial;
+            if (getPartialDerivative(instance, (ValueReference)unknowns[i],
+                                     (ValueReference)knowns[j], &partial) > Warning) {
+                return finish(instance, Error);
+            }
+            sum += seed[i] * partial;
+        }
+        sensitivity[j] = sum;
+    }
+    return OK;
+}
+#endif
 
 Status updateDiscreteStates(ModelInstance *instance) {
     instance->newDiscreteStatesNeeded = instance->terminateSimulation = false;

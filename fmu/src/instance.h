@@ -14,9 +14,16 @@
  *   N_STATES            number of continuous states
  *   N_EVENT_INDICATORS  number of state-event indicators; > 0 needs getEventIndicators
  *   HAS_EVENTS          1 if the model has discrete states changed at state or time events;
- *                       needs eventUpdate */
+ *                       needs eventUpdate
+ *   PROVIDES_DIRECTIONAL_DERIVATIVE
+ *                       1 if model.c implements getPartialDerivative (of the state derivatives
+ *                       and outputs with respect to the states and inputs)
+ * The FMU state (get, set, serialize) needs no switch: it is the instance, copied by fmustate.c. */
 #ifndef HAS_EVENTS
 #error "config.h must define HAS_EVENTS (0: no events, 1: model.c implements eventUpdate)"
+#endif
+#ifndef PROVIDES_DIRECTIONAL_DERIVATIVE
+#error "config.h must define PROVIDES_DIRECTIONAL_DERIVATIVE (0, or 1: getPartialDerivative)"
 #endif
 #if N_EVENT_INDICATORS > 0 && !HAS_EVENTS
 #error "event indicators need an event update: define HAS_EVENTS 1 in config.h"
@@ -46,14 +53,17 @@ typedef enum {
 typedef void (*LogFunction)(void *environment, const char *instanceName, Status status,
                             const char *category, const char *message);
 
+/* Everything but the identity (instanceName to logStatusError) is the FMU state that
+ * fmustate.c saves and restores. */
 typedef struct {
     char *instanceName;
     InterfaceType type;
-    ModelState state;
     LogFunction log;
     void *environment;
-    bool logEvents;      /* category "logEvents" */
-    bool logStatusError; /* category "logStatusError" */
+    bool logEvents;        /* category "logEvents" */
+    bool logStatusDiscard; /* category "logStatusDiscard" */
+    bool logStatusError;   /* category "logStatusError" */
+    ModelState state;
     double time;
     bool isDirty;        /* inputs, states or time changed since the last calculateValues */
     ModelData data;
@@ -75,6 +85,7 @@ ModelInstance *createModelInstance(const char *instanceName, InterfaceType type,
 void freeModelInstance(ModelInstance *instance);
 
 void logEvent(ModelInstance *instance, const char *format, ...);
+void logDiscard(ModelInstance *instance, const char *format, ...);
 void logError(ModelInstance *instance, const char *format, ...);
 /* Record (not log) why the values are invalid; returns Error. */
 Status setProblem(ModelInstance *instance, const char *format, ...);
@@ -96,6 +107,31 @@ Status setFloat64s(ModelInstance *instance, const unsigned vr[], size_t nvr,
                    const double values[]);
 Status unknownValueReferences(ModelInstance *instance, const char *type, size_t nvr);
 
+#if PROVIDES_DIRECTIONAL_DERIVATIVE
+/* FMI's directional derivative, sensitivity = J·seed, and (adjoint) its transpose,
+ * sensitivity = Jᵀ·seed, where J = ∂unknowns/∂knowns at the current values; built from
+ * getPartialDerivative. */
+Status directionalDerivative(ModelInstance *instance, const unsigned unknowns[],
+                             size_t nUnknowns, const unsigned knowns[], size_t nKnowns,
+                             const double seed[], double sensitivity[]);
+Status adjointDerivative(ModelInstance *instance, const unsigned unknowns[], size_t nUnknowns,
+                         const unsigned knowns[], size_t nKnowns, const double seed[],
+                         double sensitivity[]);
+#endif
+
+/* The FMU state (fmustate.c), for the FMI functions of both versions; f names the caller.
+ * getFMUState copies the instance into *state, reusing a non-NULL *state that this FMU made;
+ * setFMUState copies it back; the serialized form carries a header that deserializeFMUState
+ * checks, so that bytes of another model, build or platform are refused. */
+Status getFMUState(ModelInstance *instance, const char *f, void **state);
+Status setFMUState(ModelInstance *instance, const char *f, const void *state);
+void freeFMUState(void **state);
+size_t serializedFMUStateSize(void);
+Status serializeFMUState(ModelInstance *instance, const char *f, const void *state, void *bytes,
+                         size_t size);
+Status deserializeFMUState(ModelInstance *instance, const char *f, const void *bytes,
+                           size_t size, void **state);
+
 /* One step of the event iteration: clear the flags above, then (HAS_EVENTS) let the model update
  * its discrete states at the current time and states. */
 Status updateDiscreteStates(ModelInstance *instance);
@@ -115,6 +151,12 @@ void getContinuousStates(ModelInstance *instance, double x[]);
 void setContinuousStates(ModelInstance *instance, const double x[]);
 void getDerivatives(ModelInstance *instance, double dx[]);
 void getNominals(ModelInstance *instance, double nominals[]);
+#if PROVIDES_DIRECTIONAL_DERIVATIVE
+/* ∂unknown/∂known at the current values (calculateValues has run); Error, logged with the
+ * variables' names (variables.h), for a pair the model does not provide. */
+Status getPartialDerivative(ModelInstance *instance, ValueReference unknown, ValueReference known,
+                            double *partial);
+#endif
 #if HAS_EVENTS
 /* Update the discrete states at an event (values are current); set newDiscreteStatesNeeded if a
  * discrete state changed, valuesOfContinuousStatesChanged if the states were reset, and

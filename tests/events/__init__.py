@@ -15,7 +15,7 @@ from cosim.interface import OperatingPoint, PlantInterface, Signal
 from fmu.builder import FmuPaths, build_fmus
 from fmu.parameters import PAPER
 from fmu.source_fmu import ModelSource
-from fmu.variables import VARIABLES, Variable
+from fmu.variables import POSITIVE, VARIABLES, Variable
 
 MODEL_IDENTIFIER = "MaglevSkids"
 HERE = Path(__file__).resolve().parent
@@ -27,8 +27,10 @@ LOAD_TIME_S = 0.05
 LOAD_MASS_KG = 0.5 * PAPER.Ms
 
 
-def _parameter(name: str, unit: str, description: str, start: float) -> Variable:
-    return Variable(name, "parameter", "fixed", unit, description, start=start, initial="exact")
+def _parameter(name: str, unit: str, description: str, start: float,
+               min: float | None = None) -> Variable:
+    return Variable(name, "parameter", "fixed", unit, description, start=start, initial="exact",
+                    min=min)
 
 
 def _local(name: str, variability: str, unit: str | None, description: str,
@@ -40,8 +42,9 @@ def _local(name: str, variability: str, unit: str | None, description: str,
 VARIABLES_WITH_EVENTS: tuple[Variable, ...] = (
     *VARIABLES,
     _parameter("G_skid", "m", "skid clearance: the gap at which the magnet rests on its "
-               "landing skids", SKID_CLEARANCE_M),
-    _parameter("t_load", "s", "time of the load step (a time event)", LOAD_TIME_S),
+               "landing skids, below the nominal gap Go", SKID_CLEARANCE_M, min=POSITIVE),
+    _parameter("t_load", "s", "time of the load step (a time event); for none, M_load = 0",
+               LOAD_TIME_S),
     _parameter("M_load", "kg", "suspended mass added at t_load, beyond the input M",
                LOAD_MASS_KG),
     _local("contact", "discrete", None, "1 while the magnet rests on the skids, else 0", ()),
@@ -58,8 +61,9 @@ MODEL = ModelSource(
     identifier=MODEL_IDENTIFIER,
     model_dir=HERE,
     variables=VARIABLES_WITH_EVENTS,
-    description="Maglev suspension (MODEL.md) with landing skids and a load step: a plant with "
-                "state and time events for the tests",
+    description="Maglev suspension with landing skids at a clearance G_skid (state events: "
+                "landing, lift-off) and a load step at t_load (a time event): a plant with "
+                "events for the tests",
     event_indicators=("z_land", "z_lift"),
     build_inputs=(Path(__file__).resolve(),),
 )

@@ -1,4 +1,4 @@
-/* MaglevSkids physics: the plant of fmu/model/model.c (MODEL.md's corrected equations, the
+/* MaglevSkids physics: the plant of fmu/model/model.c (the equations of docs/model.md, the
  * paper's signs), plus landing skids and a load step, so that the plant has real events.
  *
  * Skids. With the paper's signs (d²Z/dt² = g - F/M, dG/dt = zt_dot - Z_dot) a magnet whose
@@ -28,7 +28,7 @@ void setStartValues(ModelInstance *instance) {
     m->V_coil = START_V_coil; m->zt_dot = START_zt_dot; m->M = START_M;
     m->Ms = START_Ms; m->Go = START_Go; m->Rc = START_Rc; m->Lc = START_Lc; m->Io = START_Io;
     m->Nc = START_Nc; m->Ap = START_Ap; m->Bo = START_Bo; m->g = START_g;
-    m->rtol = START_rtol; m->atol = START_atol;
+    m->rtol = START_rtol; m->atol = START_atol; m->max_steps = START_max_steps;
     m->G_skid = START_G_skid; m->t_load = START_t_load; m->M_load = START_M_load;
     m->I = m->Io; m->Z_dot = 0; m->G = m->Go;
     m->contact = 0; m->loaded = 0;
@@ -47,10 +47,6 @@ Status calculateValues(ModelInstance *instance) {
     if (!(m->G_skid > 0 && m->G_skid < m->Go)) {
         return setProblem(instance, "the skid clearance G_skid = %g m must lie between 0 and "
                           "the nominal gap Go = %g m, where the magnet starts", m->G_skid, m->Go);
-    }
-    if (!isfinite(m->t_load)) {
-        return setProblem(instance, "the load step's time t_load = %g s is not finite: for no "
-                          "load step set M_load = 0", m->t_load);
     }
     if (!isfinite(m->G)) {
         return setProblem(instance, "air gap G = %g is not finite", m->G);
@@ -146,7 +142,8 @@ static double *variable(ModelData *m, ValueReference vr) {
     case vr_Ap: return &m->Ap;          case vr_Bo: return &m->Bo;
     case vr_g: return &m->g;            case vr_Kb: return &m->Kb;
     case vr_Kf: return &m->Kf;          case vr_rtol: return &m->rtol;
-    case vr_atol: return &m->atol;      case vr_G_skid: return &m->G_skid;
+    case vr_atol: return &m->atol;      case vr_max_steps: return &m->max_steps;
+    case vr_G_skid: return &m->G_skid;
     case vr_t_load: return &m->t_load;  case vr_M_load: return &m->M_load;
     case vr_contact: return &m->contact; case vr_loaded: return &m->loaded;
     case vr_F_skid: return &m->F_skid;  case vr_z_land: return &m->z_land;
@@ -176,8 +173,8 @@ Status setFloat64(ModelInstance *instance, ValueReference vr, double value) {
     case vr_V_coil: case vr_zt_dot: case vr_M:
         break; /* inputs: settable in every mode that allows setting */
     case vr_Ms: case vr_Go: case vr_Rc: case vr_Lc: case vr_Io: case vr_Nc: case vr_Ap:
-    case vr_Bo: case vr_g: case vr_rtol: case vr_atol: case vr_G_skid: case vr_t_load:
-    case vr_M_load:
+    case vr_Bo: case vr_g: case vr_rtol: case vr_atol: case vr_max_steps: case vr_G_skid:
+    case vr_t_load: case vr_M_load:
         /* variability "fixed": only before the end of initialization */
         if (!(instance->state & (Instantiated | InitializationMode))) {
             logError(instance, "parameter with value reference %u is fixed: set it before "
