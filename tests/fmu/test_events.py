@@ -340,8 +340,6 @@ def test_me_landing_with_the_force_up_lifts_off_at_the_same_instant(skids, tmp_p
 
 @pytest.mark.parametrize("name,value,expected", [
     ("G_skid", PAPER.Go, "skid clearance G_skid = 0.015 m must lie between 0 and the nominal"),
-    ("G_skid", float("nan"), "skid clearance G_skid = nan m"),
-    ("t_load", float("inf"), "t_load = inf s is not finite: for no load step set M_load = 0"),
     ("M_load", -2 * PAPER.Ms, "suspended mass M + M_load = -1000 kg must be positive"),
 ])
 def test_bad_parameters_are_clear_errors(skids, tmp_path, name, value, expected):
@@ -353,6 +351,20 @@ def test_bad_parameters_are_clear_errors(skids, tmp_path, name, value, expected)
     with pytest.raises(FMICallException):
         plant.fmu.exitInitializationMode()
     assert any(expected in m for m in plant.log), plant.log
+    plant.close()
+
+
+@pytest.mark.parametrize("name,value,expected", [
+    ("G_skid", float("nan"), "G_skid = nan m is not a finite number"),
+    ("G_skid", -1e-3, "G_skid = -0.001 m is out of bounds: it must be > 0"),
+    ("t_load", float("inf"), "t_load = inf s is not a finite number"),
+])
+def test_values_out_of_bounds_are_refused_when_set(skids, tmp_path, name, value, expected):
+    # the event plant's own parameters are checked by the shared plumbing like the plant's
+    plant = open_plant(skids.fmi2, 2, "CS", tmp_path, initialize=False)
+    with pytest.raises(FMICallException):
+        plant.set(**{name: value})
+    assert plant.log[-1].startswith(expected), plant.log
     plant.close()
 
 
@@ -441,3 +453,25 @@ def test_closed_loop_me_matches_cs(skids, heavy_load_cs):
     assert gap.min() > SKID_CLEARANCE_M - 1e-12
     # the issue's target; the integrators' tolerances (rtol 1e-10) are far below it
     assert np.abs(gap - cs.trajectory["gap"]).max() < 1e-8
+
+
+@pytest.mark.parametrize("version", (2, 3))
+def test_a_restored_state_repeats_the_landing_bit_for_bit(skids, tmp_path, version):
+    # the FMU state of the shared plumbing carries the discrete states and the event flags too
+    plant = open_plant(skids.for_version(version), version, "CS", tmp_path)
+    plant.set(V_coil=0.0)  # the current decays and the magnet lands on the skids
+
+    def run() -> list[list[float]]:
+        trace = []
+        for _ in range(150):
+            plant.do_step(1e-3)
+            trace.append(plant.get("G", "Z_dot", "I", "contact", "loaded"))
+        return trace
+
+    state = plant.fmu.getFMUState()
+    first = run()
+    plant.fmu.setFMUState(state)
+    plant.time = 0.0
+    assert run() == first
+    assert first[0][3] == 0.0 and first[-1][3] == 1.0  # it did land: an event was repeated
+    plant.close()
