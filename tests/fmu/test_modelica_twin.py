@@ -24,6 +24,7 @@ from scipy.integrate import solve_ivp
 
 from fmu import FmuPaths, parameters
 from fmu.parameters import PAPER, PlantParameters
+from fmu.variables import VARIABLES
 
 MODELICA_DIR = Path(parameters.__file__).with_name("modelica")
 STOP_S = 0.4  # short: the open-loop plant has a pole at +7.07 ± 16.72j rad/s
@@ -162,6 +163,18 @@ def test_table_one_is_the_one_in_parameters_py(twin: rm.Model) -> None:
     values = {name: twin.parameters[name].value for name in TABLE_I_UNITS}
     # exact: the .mo literals and parameters.py's must be the same decimal numbers
     assert values == PAPER.as_dict()
+
+
+def test_bounds_are_the_c_plants(twin: rm.Model) -> None:
+    twin_bounds = {v.name: (v.min, v.max) for v in [*twin.inputs, *twin.states, *twin.outputs]}
+    twin_bounds |= {p.name: (p.min, p.max) for p in twin.parameters}
+    fmu_bounds = {v.name: (v.min, v.max) for v in VARIABLES}
+    # exact: the same decimal literals; every bound the C plant declares is in the twin, but for
+    # its co-simulation solver's settings, which the twin has no use for
+    assert twin_bounds == {name: fmu_bounds[name] for name in twin_bounds}
+    declared = {name for name, bounds in fmu_bounds.items() if bounds != (None, None)}
+    assert declared - set(twin_bounds) == {"rtol", "atol", "max_steps"}
+    assert twin_bounds["M"][0] > 0 and twin_bounds["Rc"][0] == 0  # M > 0, Rc >= 0
 
 
 def test_interface_names_and_units(twin: rm.Model) -> None:
