@@ -82,11 +82,19 @@ def _compile(model: ModelSource, unzipdir: Path, build_dir: Path, all_warnings: 
     from fmpy.build import build_platform_binary
 
     log = build_dir.parent / f"{build_dir.name}.log"
-    options = {"CMAKE_COMPILE_WARNING_AS_ERROR:BOOL": "ON" if warnings_as_errors else "OFF"}
+    options = {"CMAKE_COMPILE_WARNING_AS_ERROR:BOOL": "ON" if warnings_as_errors else "OFF",
+               # export the FMI functions only (the FMI headers mark them visible): internal
+               # names such as reset or doStep must neither interpose on an importer's symbols
+               # nor be interposed by them, and calls between them need no indirection
+               "CMAKE_C_VISIBILITY_PRESET:STRING": "hidden"}
     if os.name != "nt":
         # fmpy's CMakeLists does not link libm; without it sqrt/pow resolve only in importers
         # that happen to have libm loaded already (Python does, a C master may not)
         options["CMAKE_C_STANDARD_LIBRARIES:STRING"] = "-lm"
+    if sys.platform.startswith("linux"):
+        # no static symbol table in the shipped binary (a fifth of its size): the FMU carries
+        # its sources, and `fmpy compile` rebuilds them with symbols for a debugger
+        options["CMAKE_SHARED_LINKER_FLAGS:STRING"] = "-s"
     try:
         with _output_to(log):
             build_platform_binary(unzipdir, build_dir=build_dir, all_warnings=all_warnings,

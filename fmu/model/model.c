@@ -3,7 +3,6 @@
 #include <math.h>
 
 #include "instance.h"
-#include "variables.h"
 
 void setStartValues(ModelInstance *instance) {
     ModelData *m = &instance->data;
@@ -85,11 +84,6 @@ static bool jacobianRow(const ModelData *m, ValueReference unknown, double row[N
     }
 }
 
-static const char *nameOf(ValueReference vr) {
-    const VariableInfo *v = variableInfo(vr);
-    return v ? v->name : "(unknown value reference)";
-}
-
 Status getPartialDerivative(ModelInstance *instance, ValueReference unknown, ValueReference known,
                             double *partial) {
     size_t k = 0;
@@ -98,13 +92,14 @@ Status getPartialDerivative(ModelInstance *instance, ValueReference unknown, Val
     if (k == N_KNOWNS || !jacobianRow(&instance->data, unknown, row)) {
         logError(instance, "no partial derivative of %s with respect to %s: the FMU provides "
                  "those of the state derivatives and outputs with respect to the states (I, "
-                 "Z_dot, G) and the inputs (V_coil, zt_dot, M)", nameOf(unknown), nameOf(known));
+                 "Z_dot, G) and the inputs (V_coil, zt_dot, M)", variableName(unknown),
+                 variableName(known));
         return Error;
     }
     if (k < N_STATES && (instance->state & InitializationMode)) {
         logError(instance, "no partial derivative with respect to the state %s in "
                  "Initialization Mode: the states start at the equilibrium of the parameters, "
-                 "they are not knowns until initialization ends", nameOf(known));
+                 "they are not knowns until initialization ends", variableName(known));
         return Error;
     }
     *partial = row[k];

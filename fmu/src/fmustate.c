@@ -62,9 +62,10 @@ Status setFMUState(ModelInstance *instance, const char *f, const void *state) {
     if (!state) return refuse(instance, f, "FMUstate is NULL");
     const ModelInstance *saved = (const ModelInstance *)state;
     if (saved->type != instance->type) {
-        return refuse(instance, f, saved->type == ModelExchange
-                      ? "the state was saved by a Model Exchange instance, this one is Co-Simulation"
-                      : "the state was saved by a Co-Simulation instance, this one is Model Exchange");
+        logError(instance, "%s: the state was saved by a %s instance, this one is %s", f,
+                 saved->type == ModelExchange ? "Model Exchange" : "Co-Simulation",
+                 instance->type == ModelExchange ? "Model Exchange" : "Co-Simulation");
+        return finish(instance, Error);
     }
     copyState(instance, saved);
     logEvent(instance, "%s: restored the state at t = %.17g s", f, instance->time);

@@ -189,6 +189,11 @@ Status getFloat64s(ModelInstance *instance, const unsigned vr[], size_t nvr, dou
     return OK;
 }
 
+const char *variableName(unsigned vr) {
+    const VariableInfo *v = variableInfo(vr);
+    return v ? v->name : "(unknown value reference)";
+}
+
 /* A value an importer sets must be a number within the variable's declared min and max
  * (variables.h, generated from the variable table); a min of DBL_MIN stands for "> 0", which
  * FMI's inclusive bounds cannot say. Variables that cannot be set are left to setFloat64. */

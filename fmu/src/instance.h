@@ -106,6 +106,8 @@ Status getFloat64s(ModelInstance *instance, const unsigned vr[], size_t nvr, dou
 Status setFloat64s(ModelInstance *instance, const unsigned vr[], size_t nvr,
                    const double values[]);
 Status unknownValueReferences(ModelInstance *instance, const char *type, size_t nvr);
+/* The variable's name, for messages (from the generated variables.h). */
+const char *variableName(unsigned vr);
 
 #if PROVIDES_DIRECTIONAL_DERIVATIVE
 /* FMI's directional derivative, sensitivity = J·seed, and (adjoint) its transpose,
@@ -153,7 +155,7 @@ void getDerivatives(ModelInstance *instance, double dx[]);
 void getNominals(ModelInstance *instance, double nominals[]);
 #if PROVIDES_DIRECTIONAL_DERIVATIVE
 /* ∂unknown/∂known at the current values (calculateValues has run); Error, logged with the
- * variables' names (variables.h), for a pair the model does not provide. */
+ * variables' names (variableName), for a pair the model does not provide. */
 Status getPartialDerivative(ModelInstance *instance, ValueReference unknown, ValueReference known,
                             double *partial);
 #endif
