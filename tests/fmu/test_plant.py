@@ -3,7 +3,7 @@ linearisation, contact with the rail, parameters."""
 
 from __future__ import annotations
 
-from ctypes import c_double
+from ctypes import byref, c_bool, c_double, c_int, c_void_p
 from pathlib import Path
 
 import numpy as np
@@ -160,3 +160,38 @@ def test_fixed_parameter_cannot_change_after_initialisation(fmus: FmuPaths, tmp_
     with pytest.raises(FMICallException):
         plant.set(Go=0.02)
     assert "fixed" in plant.log[-1]
+
+
+def _raw_do_step(plant, t_s: float, step_s: float) -> tuple[int, float]:
+    """doStep through ctypes (FMPy raises on Discard): the status and the FMU's last
+    successful time (FMI 2: fmi2GetRealStatus(fmi2LastSuccessfulTime), FMI 3: fmi3DoStep's)."""
+    fmu = plant.fmu
+    if plant.version == 2:
+        status = fmu.dll.fmi2DoStep(c_void_p(fmu.component), c_double(t_s), c_double(step_s),
+                                    c_int(1))
+        last = c_double()
+        fmu.dll.fmi2GetRealStatus(c_void_p(fmu.component), c_int(2), byref(last))  # kind 2
+        return status, last.value
+    flags, last = [c_bool() for _ in range(3)], c_double()
+    status = fmu.dll.fmi3DoStep(c_void_p(fmu.component), c_double(t_s), c_double(step_s),
+                                c_bool(True), *(byref(f) for f in flags), byref(last))
+    assert not flags[1].value  # terminateSimulation: a discarded step may be redone
+    return status, last.value
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_a_step_over_the_solver_budget_is_discarded_where_it_ran_out(fmus: FmuPaths,
+                                                                      tmp_path: Path,
+                                                                      version: int):
+    plant = open_plant(fmus.for_version(version), version, "CS", tmp_path,
+                       parameters={"max_steps": 3.0})
+    plant.set(V_coil=PAPER.Vo + 1.0)
+    status, last_s = _raw_do_step(plant, 0.0, 0.05)
+    assert status == 2  # fmiDiscard
+    assert 0.0 < last_s < 0.05  # three solver steps got some way
+    assert plant.log[-1].startswith(f"t = {last_s:.9g} s: the communication step from 0 s to "
+                                    "0.05 s needs more than max_steps = 3 solver steps")
+    # still in step mode, consistent at the last successful time: it can go on from there
+    assert plant.get("time")[0] == last_s
+    assert _raw_do_step(plant, last_s, 1e-3) == (0, last_s + 1e-3)
+    plant.close()
