@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 import zipfile
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -98,3 +99,12 @@ def test_compile_failure_is_a_build_error(monkeypatch: pytest.MonkeyPatch, tmp_p
         build_fmus(tmp_path / "out")
     assert "model.c" in str(error.value)  # the compiler's complaint is in the message
     assert not (tmp_path / "out" / "MaglevSuspension.fmu").exists()
+
+
+def test_a_model_that_disagrees_with_its_config_on_derivatives_is_a_build_error(tmp_path: Path):
+    # config.h says PROVIDES_DIRECTIONAL_DERIVATIVE 1: a table that says otherwise would declare
+    # a capability the binary lacks, or hide one it has
+    model = replace(source_fmu.plant_source(), directional_derivatives=False)
+    with pytest.raises(FmuBuildError, match="PROVIDES_DIRECTIONAL_DERIVATIVE 1, but "
+                       "MaglevSuspension declares directional_derivatives=False"):
+        build_fmus(tmp_path, model=model)
