@@ -19,9 +19,9 @@ import numpy as np
 from fmpy.fmi1 import FMICallException
 
 from controllers import LinearModel
-from cosim.archive import check_archive_safety
 from cosim.errors import PlantError
 from cosim.plant.adapter import FmuPlant
+from cosim.plant.archive import check_archive_safety
 from cosim.plant.check import inspect_plant
 from cosim.plant.roles import OUTPUT_ROLES, PlantInterface
 

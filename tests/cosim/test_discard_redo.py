@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cosim.interface import own_plant_interface
 from cosim.plant import FmuPlant
+from cosim.plant.roles import own_plant_interface
 from fmu import FmuPaths
 from fmu.parameters import PAPER
 

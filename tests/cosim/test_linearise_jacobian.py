@@ -20,8 +20,8 @@ from plant_maps import project_map
 import fmu.source_fmu as source_fmu
 from controllers.linear_model import paper_model
 from cosim.errors import PlantError
-from cosim.interface import own_plant_interface
-from cosim.linearise import linearise_fmu
+from cosim.plant.linearise import linearise_fmu
+from cosim.plant.roles import own_plant_interface
 from fmu import FmuPaths, build_fmus
 from fmu.parameters import PAPER
 
