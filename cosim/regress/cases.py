@@ -1,10 +1,16 @@
-"""The regression cases: one entry each, closed loops through `run_on` and the plant alone.
+"""The two kinds of regression case: a closed loop through `run_on`, and any FMU from inputs.
 
-A case knows its plant (an FMU and its plant map), how to simulate, which rows to store and its
-tolerances. Adding a case — another plant FMU with its own map, say — is one entry in `CASES`:
+Cases are declared in a suite file (cosim.regress.suite) or found as cross-check folders
+(cosim.regress.crosscheck); this module is what they become:
 
-    ClosedLoopCase("vendor-dobc-track", "dobc", "track",
-                   plant=lambda: Path("vendor/Suspension.fmu"), plant_map=vendor_map)
+- `ClosedLoopCase`: a controller on a scenario, the plant an FMU with the suspension's
+  interface (the project's own, or another through its plant map), run by the master;
+- `FmuCase`: any FMU, FMI 2 or 3, Co-Simulation or Model Exchange, driven from an input table
+  (cosim.regress.inputs) and its chosen variables recorded (cosim.regress.replay).
+
+A case knows its plant or FMU, how to simulate, which rows a reference keeps, its options (the
+`_ref.opt`) and its tolerances; `where` names the line of the suite file (or the file) each of
+its settings came from, so that a mistake found only when the case runs names it too.
 """
 
 from __future__ import annotations
@@ -15,13 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers import CONTROLLERS
-from cosim.interface import PlantInterface, own_plant_interface
-from cosim.master import COLUMNS, UNITS, time_grid
+from cosim.errors import ConfigError
 from cosim.regress.compare import Span, Tolerance
 from cosim.regress.reference import as_table
-from cosim.regress.tolerances import CLOSED_LOOP, OPEN_LOOP
-from fmu.parameters import PAPER
+from cosim.regress.tolerances import CLOSED_LOOP, default_tolerance
 
 
 def own_fmu(version: int) -> Callable[[], Path]:
@@ -33,24 +36,27 @@ def own_fmu(version: int) -> Callable[[], Path]:
     return path
 
 
-def own_map() -> PlantInterface:
+def own_map():
+    """The project's plant map: the FMU's own names, Table I's parameters."""
+    from cosim.interface import own_plant_interface
+    from fmu.parameters import PAPER
+
     return own_plant_interface(PAPER)
 
 
-class _FmuCase:
-    """What every case derives the same way from its fields (plant, fmi_version, step_s, …)."""
+@dataclass(frozen=True)
+class Where:
+    """Where each setting of a case was written: "suite.toml, line 12" by key."""
 
-    def fmu_path(self) -> Path:
-        return (self.plant or own_fmu(self.fmi_version))()
+    places: Mapping[str, str] = field(default_factory=dict)
+    default: str = ""
 
-    @property
-    def options(self) -> dict[str, float]:
-        return {"StartTime": 0.0, "StopTime": self.stop_s, "StepSize": self.step_s,
-                "RelTol": self.rtol}
+    def __call__(self, key: str) -> str:
+        return self.places.get(key) or self.default
 
-    def span(self) -> Span:
-        """What a run of the case covers: the times its stored reference must span."""
-        return Span(self.options["StartTime"], self.stop_s, self.keep_every * self.step_s)
+    def error(self, key: str, message: str) -> ConfigError:
+        place = self(key)
+        return ConfigError(f"{place}: {message}" if place else message)
 
 
 @dataclass
@@ -61,9 +67,35 @@ class Outcome:
     message: str = ""
 
 
+class _Case:
+    """What every case derives the same way from its fields (step_s, stop_s, keep_every…)."""
+
+    @property
+    def options(self) -> dict[str, float]:
+        return {"StartTime": self.start_s, "StopTime": self.stop_s, "StepSize": self.step_s,
+                "RelTol": self.rtol}
+
+    def span(self, reference: np.ndarray | None = None) -> Span:
+        """What a run of the case covers: the times its stored reference must span."""
+        return Span(self.start_s, self.stop_s, self.keep_every * self.step_s)
+
+    def stored_rows(self, data: np.ndarray) -> np.ndarray:
+        """The rows a reference keeps: every keep_every-th, and always the last."""
+        keep = np.zeros(len(data), dtype=bool)
+        keep[::self.keep_every] = True
+        if len(data):
+            keep[-1] = True
+        return data[keep]
+
+
 @dataclass(frozen=True)
-class ClosedLoopCase(_FmuCase):
-    """A controller on a scenario, run by the project's master (`cosim.run.run_on`)."""
+class ClosedLoopCase(_Case):
+    """A controller on a scenario, run by the project's master (`cosim.run.run_on`).
+
+    The plant is `plant` (a callable giving the FMU; default, the project's FMU of
+    fmi_version) under `plant_map` (a callable giving its PlantInterface), or a plant map file
+    (`plant_map_file`), which also gives the linear model the controller is designed from.
+    """
 
     name: str
     controller: str
@@ -71,102 +103,198 @@ class ClosedLoopCase(_FmuCase):
     interface: str = "cs"
     fmi_version: int = 2
     plant: Callable[[], Path] | None = None  # default: the project's FMU of fmi_version
-    plant_map: Callable[[], PlantInterface] = own_map
+    plant_map: Callable = own_map  # () -> PlantInterface
     step_s: float = 1e-3
     stop_s: float = 5.0
     rtol: float = 1e-10
     keep_every: int = 20  # store every 20th communication point (20 ms): ~70 kB per case
     run_options: Mapping = field(default_factory=dict)  # more keyword arguments of run_on
     tolerances: Mapping[str, Tolerance] = field(default_factory=lambda: CLOSED_LOOP)
+    plant_map_file: Path | None = None
+    where: Where = field(default_factory=Where)
+    start_s: float = 0.0
+    suite: Path | None = None  # the suite file it came from (None: made in code)
+
+    @property
+    def title(self) -> str:
+        return self.name
+
+    def fmu_path(self) -> Path:
+        return (self.plant or own_fmu(self.fmi_version))()
 
     def describe(self) -> str:
-        return (f"controller `{self.controller}` on scenario `{self.scenario}` (default "
-                f"options), {self.interface.upper()}, through `cosim.run.run_on`")
+        options = ", ".join(f"{k} = {v}" for k, v in self.run_options.items()) or (
+            "default options")
+        return (f"controller `{self.controller}` on scenario `{self.scenario}` ({options}), "
+                f"{self.interface.upper()}, through `cosim.run.run_on`")
 
     def units(self) -> dict[str, str]:
+        from cosim.master import COLUMNS, UNITS
+
         return dict(zip(COLUMNS[1:], UNITS[1:], strict=True))
 
-    def input_table(self) -> None:
-        return None  # the scenario is the input; its rail velocity and mass are columns
+    def tolerances_for(self, reference: np.ndarray) -> dict[str, Tolerance]:
+        return dict(self.tolerances)
 
-    def simulate(self, inputs: np.ndarray | None = None) -> Outcome:
-        from cosim.run import open_plant, run_on
+    def simulate(self, inputs=None, source: str = "", columns=None) -> Outcome:
+        """Run the closed loop (a closed loop has no input table: the scenario drives it)."""
+        from cosim.master import COLUMNS
+        from cosim.run import mapped_plant, open_plant, run_on
 
-        with open_plant(self.fmu_path(), self.interface, self.rtol,
-                        plant_interface=self.plant_map()) as plant:
-            r = run_on(plant, controller=self.controller, scenario=self.scenario,
-                       step_s=self.step_s, stop_s=self.stop_s, **self.run_options)
+        options = dict(self.run_options)
+        plant, plant_map = self.fmu_path, self.plant_map
+        if self.plant_map_file is not None:
+            pm, _, model = mapped_plant(self.plant_map_file, self.plant and self.plant())
+            options = {"model": model, "design_parameters": pm.design_parameters(), **options}
+            plant, plant_map = (lambda: pm.fmu), (lambda: pm.plant)
+        with open_plant(plant(), self.interface, self.rtol,
+                        plant_interface=plant_map()) as p:
+            r = run_on(p, controller=self.controller, scenario=self.scenario,
+                       step_s=self.step_s, stop_s=self.stop_s, start_s=self.start_s, **options)
         return Outcome(as_table(COLUMNS, r.trajectory.data), r.message)
 
 
-def open_loop_inputs(t: np.ndarray) -> dict[str, np.ndarray]:
-    """Steps in all three inputs of the project's FMU, small enough that the unstable plant
-    moves a few millimetres (15 → 11 mm) in 0.4 s without touching the rail."""
-    vo = PAPER.Vo
-    voltage = vo + np.where(t >= 0.05, 0.5, 0.0) - np.where(t >= 0.15, 1.0, 0.0)
-    return {"V_coil": voltage, "zt_dot": np.where(t >= 0.1, 0.01, 0.0),
-            "M": np.where(t >= 0.2, PAPER.Ms + 10.0, PAPER.Ms)}
-
-
 @dataclass(frozen=True)
-class OpenLoopCase(_FmuCase):
-    """The plant alone, driven from the case's `_in.csv` (no controller): `replay`."""
+class FmuCase(_Case):
+    """Any FMU driven from an input table, its chosen variables recorded (`replay`).
+
+    inputs: the input table's file; None: the case folder's own `<case>_in.csv` if there is
+    one (as in a cross-check folder), else no inputs (they keep their start values).
+    outputs: the variables to record and compare; None: every output of the FMU (in a
+    cross-check folder: the reference's columns).
+    tolerances: per signal; a signal not named gets `default_tolerance` of its reference.
+    """
 
     name: str
+    fmu: Path | None = None  # None: the project's plant FMU of fmi_version
     interface: str = "cs"
-    fmi_version: int = 2
-    plant: Callable[[], Path] | None = None
-    plant_map: Callable[[], PlantInterface] = own_map
-    inputs: Callable[[np.ndarray], dict[str, np.ndarray]] = open_loop_inputs
+    fmi_version: int | None = None
+    inputs: Path | None = None
+    input_rule: str = "linear"
+    outputs: tuple[str, ...] | None = None
+    start_s: float = 0.0
+    stop_s: float = 1.0
     step_s: float = 1e-3
-    stop_s: float = 0.4
-    rtol: float = 1e-10
-    keep_every: int = 1  # 401 rows: the unstable plant diverges fast, keep every point
-    tolerances: Mapping[str, Tolerance] = field(default_factory=lambda: OPEN_LOOP)
+    rtol: float = 1e-6
+    keep_every: int = 1
+    start_values: Mapping[str, float] = field(default_factory=dict)
+    tolerances: Mapping[str, Tolerance] = field(default_factory=dict)
+    folder: Path | None = None  # a cross-check folder: the reference lives beside the FMU
+    label: str = ""  # how tables name it (a cross-check folder's path); default, its name
+    where: Where = field(default_factory=Where)
+    suite: Path | None = None  # the suite file it came from (None: a cross-check folder)
+
+    @property
+    def crosscheck(self) -> bool:
+        return self.folder is not None
+
+    @property
+    def title(self) -> str:
+        return self.label or self.name
+
+    def fmu_path(self) -> Path:
+        if self.fmu is not None:
+            return self.fmu
+        return own_fmu(self.fmi_version or 2)()
+
+    def span(self, reference: np.ndarray | None = None) -> Span:
+        """A cross-check reference may keep fewer rows than the run has points: without an
+        `OutputIntervalLength`, its interval is its typical (median) row spacing, rounded to
+        whole steps, so that missing rows still show as gaps."""
+        interval = self.keep_every * self.step_s
+        if self.crosscheck and reference is not None and len(reference) > 2:
+            spacing = float(np.median(np.diff(reference["time"])))
+            interval = max(1, round(spacing / self.step_s)) * self.step_s
+        return Span(self.start_s, self.stop_s, interval)
 
     def describe(self) -> str:
-        return (f"the plant alone, {self.interface.upper()}, driven from `{self.name}_in.csv` "
-                "(each row held over the next step) through `cosim.regress.replay`")
+        what = "the plant alone" if self.fmu is None else f"`{self.fmu_path().name}`"
+        if self.input_rule == "hold":
+            rule = "each row held over the next step"
+        else:
+            rule = ("its value at the start of each step held over the step: rows "
+                    "interpolated linearly, a repeated time a jump")
+        driven = (f"driven from `{self.name}_in.csv` ({rule})" if self.inputs is not None
+                  else "without inputs")
+        return f"{what}, {self.interface.upper()}, {driven} through `cosim.regress.replay`"
 
-    def units(self) -> dict[str, str]:
+    def model_description(self):
         from fmpy import read_model_description
 
-        md = read_model_description(str(self.fmu_path()))
-        return {v.name: v.unit or "" for v in md.modelVariables if v.causality == "output"}
+        from cosim.errors import PlantError
 
-    def input_table(self) -> np.ndarray:
-        t = time_grid(0.0, self.stop_s, self.step_s)
-        columns = self.inputs(t)
-        return as_table(["time", *columns], np.column_stack([t, *columns.values()]))
+        try:
+            return read_model_description(str(self.fmu_path()))
+        except Exception as e:  # FMPy raises bare Exceptions for a broken archive
+            if isinstance(e, PlantError):
+                raise
+            raise self.where.error("fmu", f"cannot read the model description of "
+                                   f"{self.fmu_path()}: {e}") from e
 
-    def simulate(self, inputs: np.ndarray | None = None) -> Outcome:
-        from cosim.plant import FmuPlant
-        from cosim.regress.replay import replay
+    def units(self) -> dict[str, str]:
+        md = self.model_description()
+        return {v.name: v.unit or (v.declaredType.unit if v.declaredType else "") or ""
+                for v in md.modelVariables}
 
-        with FmuPlant(self.fmu_path(), self.plant_map(), kind=self.interface,
-                      rtol=self.rtol) as plant:
-            data, message = replay(plant, self.input_table() if inputs is None else inputs)
+    def tolerances_for(self, reference: np.ndarray) -> dict[str, Tolerance]:
+        out = {}
+        for name in reference.dtype.names[1:]:
+            out[name] = self.tolerances.get(name) or default_tolerance(reference[name])
+        return out
+
+    def simulate(self, inputs: np.ndarray | None = None, source: str = "",
+                 columns: list[str] | None = None) -> Outcome:
+        """Run from the input table (`inputs`, as read from the file `source`); record
+        `columns` (a reference's), else the case's outputs."""
+        from cosim.master import time_grid
+        from cosim.regress.inputs import input_table
+        from cosim.regress.replay import FmuRun, output_variables, recorded_variables
+
+        md = self.model_description()
+        table = None
+        if inputs is not None:
+            table = input_table(inputs, md, self.input_rule, source)
+        wanted = columns
+        names = list(self.outputs) if self.outputs is not None else output_variables(md)
+        if wanted is not None:
+            names = _variables_of(wanted, md, self.where("outputs"))
+        recorded = recorded_variables(md, names, self.where("outputs"))
+        grid = time_grid(self.start_s, self.stop_s, self.step_s)
+        with FmuRun(self.fmu_path(), self.interface, self.rtol,
+                    instance_name=self.name) as run:
+            data, message = run.run(grid, table, recorded, dict(self.start_values))
+        if wanted is not None:  # the reference's columns only, in its order
+            kept = ["time", *(c for c in wanted if c in data.dtype.names)]
+            data = as_table(kept, np.column_stack([data[c] for c in kept]))
         return Outcome(data, message)
 
+    def input_note(self, inputs: np.ndarray | None, source: str) -> str:
+        """What holding the inputs over each step does that the table does not say ("")."""
+        if inputs is None:
+            return ""
+        from cosim.master import time_grid
+        from cosim.regress.inputs import input_table
 
-Case = ClosedLoopCase | OpenLoopCase
-
-SCENARIOS = ("track", "load")
-
-CASES: dict[str, Case] = {
-    c.name: c for c in [
-        *(ClosedLoopCase(f"{ctrl}-{sc}-{itf}-fmi{v}", ctrl, sc, itf, v)
-          for v in (2, 3) for itf in ("cs", "me") for ctrl in CONTROLLERS for sc in SCENARIOS),
-        *(OpenLoopCase(f"plant-steps-{itf}-fmi{v}", itf, v) for v in (2, 3)
-          for itf in ("cs", "me")),
-    ]
-}
+        table = input_table(inputs, self.model_description(), self.input_rule, source)
+        return table.held_differently(time_grid(self.start_s, self.stop_s, self.step_s))
 
 
-def stored_rows(case: Case, data: np.ndarray) -> np.ndarray:
-    """The rows a reference keeps: every keep_every-th, and always the last."""
-    keep = np.zeros(len(data), dtype=bool)
-    keep[::case.keep_every] = True
-    if len(data):
-        keep[-1] = True
-    return data[keep]
+def _variables_of(columns: list[str], md, where: str) -> list[str]:
+    """The variables behind a reference's columns (`x`, or `x[i]` of an array x)."""
+    variables = {v.name: v for v in md.modelVariables}
+    names: list[str] = []
+    for column in columns:
+        base = column
+        if column not in variables and column.endswith("]") and "[" in column:
+            base = column[:column.rindex("[")]
+            if base not in variables or not variables[base].shape:
+                base = column
+        if base not in variables:
+            raise ConfigError(f"{where}: column {column!r} of the reference is not a variable "
+                              "of the FMU")
+        if base not in names:
+            names.append(base)
+    return names
+
+
+Case = ClosedLoopCase | FmuCase

@@ -1,7 +1,9 @@
-"""`maglev-cosim regress`: run the regression cases against their references, or refresh them.
+"""`maglev-cosim regress`: run regression cases against their references, or refresh them.
 
-The main CLI wires it in with `add_parser(subparsers)` and calls `command(args)`; user mistakes
-(an unknown case, a missing or malformed reference, a file that cannot be written) are
+The cases are the project's own suite (tests/reference/suite.toml), a suite file's
+(`--suite`), or the model folders of a cross-check tree (`--crosscheck`). The main CLI wires
+it in with `add_parser(subparsers)` and calls `command(args)`; user mistakes (an unknown
+case, a bad suite file, a missing or malformed reference, a file that cannot be written) are
 `CosimError`s, printed as one line.
 """
 
@@ -11,20 +13,29 @@ import argparse
 from pathlib import Path
 
 from cosim.errors import ConfigError
-from cosim.regress.runner import DEFAULT_REFERENCE_DIR, check_case, select_cases, update_case
 
-HELP = "run the regression cases against the committed references (or refresh them)"
+HELP = "run regression cases against their references (or refresh them)"
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Add the `regress` subcommand to the main parser's subparsers."""
+    from cosim.regress.runner import DEFAULT_SUITE
+
     p = subparsers.add_parser("regress", help=HELP, description=__doc__.splitlines()[0])
-    p.add_argument("--reference", type=Path, default=DEFAULT_REFERENCE_DIR, metavar="DIR",
-                   help=f"reference folder, one subfolder per case (default "
-                   f"{DEFAULT_REFERENCE_DIR})")
+    source = p.add_mutually_exclusive_group()
+    source.add_argument("--suite", type=Path, metavar="FILE",
+                        help=f"a suite file of cases (default: the project's own, "
+                        f"{DEFAULT_SUITE})")
+    source.add_argument("--crosscheck", type=Path, metavar="DIR",
+                        help="run every model folder of the FMI cross-check layout under DIR "
+                        "(<model>.fmu, _ref.opt, _ref.csv, optional _in.csv)")
+    p.add_argument("--reference", type=Path, metavar="DIR",
+                   help="the folder of the case folders (default: the suite's); not with "
+                   "--crosscheck, whose references are in the model folders")
     p.add_argument("--case", metavar="NAME", help="run only this case (default: every case)")
     p.add_argument("--update", action="store_true",
-                   help="rerun the cases and rewrite their references; prints what changed")
+                   help="rerun the cases and rewrite their references; prints what changed "
+                   "(with --crosscheck: the _ref.csv files only)")
     p.add_argument("--report", type=Path, metavar="FILE",
                    help="also write the table as Markdown, with a plot per failing signal")
     p.add_argument("--loose", action="store_true",
@@ -36,8 +47,24 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 def command(args: argparse.Namespace) -> int:
     """Run the command: 0 when every case passes (or was updated), 1 when one fails."""
     from cosim.output import prepare_dir
+    from cosim.regress.runner import check_case, own_suite, update_case
 
-    cases = select_cases(args.case)
+    if args.crosscheck is not None and args.reference is not None:
+        raise ConfigError("--crosscheck reads each reference from its model folder: it takes "
+                          "no --reference")
+    if args.update and (args.report is not None or args.loose):
+        raise ConfigError("--update rewrites the references: it takes no --report or --loose")
+    if args.crosscheck is not None:
+        from cosim.regress.crosscheck import find_cases
+
+        cases = find_cases(args.crosscheck, args.case, update=args.update)
+        reference = args.crosscheck
+    else:
+        from cosim.regress.suite import load_suite
+
+        suite = own_suite() if args.suite is None else load_suite(args.suite)
+        cases = suite.select(args.case)
+        reference = args.reference or suite.reference_dir
     # an unwritable target is said before any case runs, not as a traceback after them all
     if args.report is not None:
         if args.report.is_dir():
@@ -45,22 +72,21 @@ def command(args: argparse.Namespace) -> int:
                               f"--report {args.report / 'regress.md'}")
         prepare_dir(args.report.parent if str(args.report.parent) else Path("."))
     if args.update:
-        prepare_dir(args.reference)
-        if args.report is not None or args.loose:
-            raise ConfigError("--update rewrites the references: it takes no --report or "
-                              "--loose")
+        if args.crosscheck is None:
+            prepare_dir(reference)
         for case in cases:
-            u = update_case(case, args.reference)
+            u = update_case(case, reference)
             print(f"{u.case}: {u.status} ({u.detail})")
-        print(f"wrote {len(cases)} reference folder(s) under {args.reference}/")
+        where = "model folder(s)" if args.crosscheck is not None else "reference folder(s)"
+        print(f"wrote {len(cases)} {where} under {reference}/")
         return 0
-    if not args.reference.is_dir():
-        raise ConfigError(f"reference folder {args.reference} does not exist: run from the "
+    if not reference.is_dir():
+        raise ConfigError(f"reference folder {reference} does not exist: run from the "
                           "project root, pass --reference DIR, or create it with --update")
     from cosim.regress.report import text_table, write_markdown
 
     mode = "loose" if args.loose else "strict"
-    checks = [check_case(case, args.reference, mode) for case in cases]
+    checks = [check_case(case, reference, mode) for case in cases]
     print(text_table(checks))
     if args.report is not None:
         written = write_markdown(checks, args.report)

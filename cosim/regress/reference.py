@@ -34,6 +34,7 @@ from cosim.errors import CosimError
 from cosim.regress.atomic import CannotWrite, locked, remove_leftovers, replace_files
 
 OPTION_NAMES = ("StartTime", "StopTime", "StepSize", "RelTol")
+OPTIONAL_NAMES = ("OutputIntervalLength",)  # the cross-check rules' spacing of the rows
 
 
 class BadReference(CosimError):
@@ -98,8 +99,11 @@ def read_text(path: Path) -> str:
                            "--update") from None
 
 
-def read_csv(path: Path) -> np.ndarray:
-    """A cross-check CSV as a structured array; raises BadReference naming file and line."""
+def read_csv(path: Path, repeated_times: bool = False) -> np.ndarray:
+    """A cross-check CSV as a structured array; raises BadReference naming file and line.
+
+    Times must increase; with repeated_times (input tables) a time may also repeat, which the
+    cross-check rules use for a jump (the later row applies from then on)."""
     lines = read_text(path).splitlines()
     if not lines:
         raise BadReference(f"{path}:1: empty file; expected a quoted header starting with "
@@ -134,17 +138,20 @@ def read_csv(path: Path) -> np.ndarray:
                 raise BadReference(f'{path}:{number}: column "{name}" is {cell.strip()}; a '
                                    "reference holds finite numbers only")
             row.append(value)
-        if rows and not row[0] > rows[-1][0]:
+        if rows and not (row[0] > rows[-1][0] or repeated_times and row[0] == rows[-1][0]):
             raise BadReference(f"{path}:{number}: time {row[0]:g} s does not increase (the "
                                f"line before has {rows[-1][0]:g} s)")
         rows.append(row)
-    if len(rows) < 2:
-        raise BadReference(f"{path}: {len(rows)} data line(s); a reference needs at least two")
+    if len(rows) < (1 if repeated_times else 2):
+        what = "an input table needs at least one" if repeated_times else (
+            "a reference needs at least two")
+        raise BadReference(f"{path}: {len(rows)} data line(s); {what}")
     return as_table(names, np.array(rows))
 
 
 def read_opt(path: Path) -> dict[str, float]:
-    """A `_ref.opt` file: the four options, checked as FMPy checks them, errors by line."""
+    """A `_ref.opt` file: the four options (and OutputIntervalLength where given), checked
+    as FMPy checks them, errors by line."""
     for number, line in enumerate(read_text(path).splitlines(), 1):
         parts = line.split(",")
         if len(parts) != 2:
@@ -158,7 +165,7 @@ def read_opt(path: Path) -> dict[str, float]:
         opts = read_ref_opt_file(str(path))
     except Exception as e:  # FMPy raises bare Exceptions for a missing or inconsistent option
         raise BadReference(f"{path}: {e}") from e
-    return {name: opts[name] for name in OPTION_NAMES}
+    return {name: opts[name] for name in (*OPTION_NAMES, *OPTIONAL_NAMES) if name in opts}
 
 
 def read_reference(folder: Path, case: str) -> Reference:
@@ -167,36 +174,59 @@ def read_reference(folder: Path, case: str) -> Reference:
         raise BadReference(f"{folder}: no reference folder for case {case!r} (run "
                            f"`maglev-cosim regress --update --case {case}` to write it)")
     files = paths(folder, case)
-    inputs = read_csv(files["in"]) if files["in"].exists() else None
+    inputs = read_csv(files["in"], repeated_times=True) if files["in"].exists() else None
     return Reference(case=case, folder=folder, data=read_csv(files["ref"]),
                      options=read_opt(files["opt"]), inputs=inputs)
 
 
-def write_reference(folder: Path, case: str, data: np.ndarray, options: dict[str, float],
-                    readme: str, inputs: np.ndarray | None = None) -> list[Path]:
-    """Write (or overwrite) one case folder as a set; returns the files written.
-
-    Every file goes to a temporary first; only when all are complete do they replace the old
-    ones (a stale `_in.csv` is deleted with them), so a full disk or a file-size limit leaves
-    the old reference whole. Temporaries left by a killed update are deleted first, under a
-    lock on the folder that a concurrent update waits for.
-    """
+def _writable(folder: Path) -> None:
     if folder.exists() and not folder.is_dir():
         raise CannotWrite(f"{folder} is not a folder: remove it, then rerun --update")
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise CannotWrite(f"cannot create reference folder {folder}: {e.strerror or e}") from e
+
+
+def write_reference(folder: Path, case: str, data: np.ndarray, options: dict[str, float],
+                    readme: str, inputs: np.ndarray | bytes | None = None,
+                    keep_inputs: bool = False) -> list[Path]:
+    """Write (or overwrite) one case folder as a set; returns the files written.
+
+    inputs: the `_in.csv` to write, as a table or as the bytes of the file it is a copy of;
+    None deletes a stale one, unless keep_inputs (the folder's own `_in.csv` is the case's
+    input: it is left as it is).
+
+    Every file goes to a temporary first; only when all are complete do they replace the old
+    ones, so a full disk or a file-size limit leaves the old reference whole. Temporaries left
+    by a killed update are deleted first, under a lock on the folder that a concurrent update
+    waits for.
+    """
+    _writable(folder)
     files = paths(folder, case)
     opt = "".join(f"{name}, {float(options[name])!r}\n" for name in OPTION_NAMES)
     # The series is renamed last: a kill between the renames leaves at worst the old series
     # beside new options, which `check_case` reports if they differ.
     writers = {files["opt"]: lambda tmp: tmp.write_text(opt, encoding="utf-8"),
                files["readme"]: lambda tmp: tmp.write_text(readme, encoding="utf-8")}
-    if inputs is not None:
+    if isinstance(inputs, bytes):
+        writers[files["in"]] = lambda tmp: tmp.write_bytes(inputs)
+    elif inputs is not None:
         writers[files["in"]] = lambda tmp: write_csv(tmp, inputs)
     writers[files["ref"]] = lambda tmp: write_csv(tmp, data)
+    stale = [] if inputs is not None or keep_inputs else [files["in"]]
     with locked(folder):
         remove_leftovers(folder, [p.name for p in files.values()])
-        replace_files(writers, remove=[] if inputs is not None else [files["in"]])
+        replace_files(writers, remove=stale)
     return list(writers)
+
+
+def write_series(folder: Path, case: str, data: np.ndarray) -> Path:
+    """Write only `<case>_ref.csv` (a cross-check folder's other files are its owner's),
+    atomically and under the folder's lock as write_reference does."""
+    _writable(folder)
+    ref = paths(folder, case)["ref"]
+    with locked(folder):
+        remove_leftovers(folder, [ref.name])
+        replace_files({ref: lambda tmp: write_csv(tmp, data)})
+    return ref

@@ -1,47 +1,247 @@
-"""The plant alone: an FMU driven from a table of inputs, without a controller.
+"""Any FMU — FMI 2 or 3, Co-Simulation or Model Exchange — run from an input table.
 
-Row k of the input table (FMU variable names, FMU units) is held over [t_k, t_k+1] — the
-master's zero-order hold — and every output variable of the FMU is recorded at each t_k, in FMU
-units, as the cross-check layout stores them.
+The `fmu` cases of a suite and the cross-check folders run through here: any FMU, its inputs
+and recorded variables named as in its model description (`cosim.plant.FmuPlant` serves
+plants with the suspension's interface, mapped onto the master's roles).
+
+- Co-Simulation: at each communication point t_k the inputs get their values at t_k
+  (`InputTable.at`, see cosim.regress.inputs), then doStep(t_k, h).
+- Model Exchange: the same held inputs, integrated over [t_k, t_k+1] by the project's own
+  Model Exchange integration, FmuPlant's, borrowed as it is: FmuPlant's constructor is bound
+  to the suspension's roles, its integration (`_enter_continuous_time`, `_integrate`) only to
+  the FMU instance, its description and rtol. Like FmuPlant, an FMU with event indicators is
+  refused there, and so is a discrete input that changes (it may only be set in event mode).
+
+The FMI calls follow `fmpy.simulate_fmu`'s order (start values, setupExperiment or
+enterInitializationMode with the start and stop time and, for Co-Simulation, the tolerance,
+inputs, exitInitializationMode), so that an FMU given the same inputs gives FMPy's numbers.
 """
 
 from __future__ import annotations
 
-import numpy as np
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
 
-from cosim.errors import ConfigError, SimulationError
-from cosim.plant import FmuPlant
+import numpy as np
+from fmpy.fmi1 import FMICallException
+from fmpy.simulation import apply_start_values
+
+from cosim.errors import ConfigError, PlantError, SimulationError
+from cosim.plant import FmuLog, FmuPlant
+from cosim.regress.inputs import NUMERIC_TYPES, InputTable
 from cosim.regress.reference import as_table
 
 
-def replay(plant: FmuPlant, inputs: np.ndarray) -> tuple[np.ndarray, str]:
-    """Run the open, unstarted plant through the input table: (time and outputs, error message).
+@dataclass(frozen=True)
+class Recorded:
+    """A variable recorded at every communication point, as columns (arrays: `name[i]`)."""
 
-    A plant failure (say the gap closes) ends the table at the last time reached, so that the
-    comparator reports where the result stops; the message says why ("" when it completed).
-    """
-    roles = plant.interface.inputs()
-    missing = [s.name for s in roles.values() if s.name not in inputs.dtype.names]
-    if missing:
-        raise ConfigError(f"the input table has no column {', '.join(map(repr, missing))} for "
-                          f"the inputs of {plant.path.name}")
-    t = inputs["time"]
-    u_si = np.column_stack([s.scale * inputs[s.name] + s.offset for s in roles.values()])
-    md = plant.model_description
-    outputs = [v for v in md.modelVariables if v.causality == "output"]
-    vrs = [v.valueReference for v in outputs]
-    get = plant.fmu.getReal if plant.is_fmi2 else plant.fmu.getFloat64
-    rows = np.full((len(t), len(outputs) + 1), np.nan)
-    rows[:, 0] = t
-    reached, message = 0, ""
-    try:
-        plant.start(float(t[0]), u_si[0])
-        rows[0, 1:] = get(vrs)
-        reached = 1
-        for k in range(len(t) - 1):
-            plant.step(float(t[k]), float(t[k + 1] - t[k]), u_si[k])
-            rows[k + 1, 1:] = get(vrs)
-            reached = k + 2
-    except SimulationError as e:
-        message = str(e)
-    return as_table(["time", *(v.name for v in outputs)], rows[:reached]), message
+    name: str
+    type: str
+    value_reference: int
+    size: int  # number of scalar values (1 for a scalar)
+
+    def columns(self) -> list[str]:
+        if self.size == 1:
+            return [self.name]
+        return [f"{self.name}[{i}]" for i in range(1, self.size + 1)]
+
+
+def output_variables(model_description) -> list[str]:
+    """The names of the FMU's outputs, in the order of its model description."""
+    return [v.name for v in model_description.modelVariables if v.causality == "output"]
+
+
+def recorded_variables(model_description, names: list[str], source: str) -> list[Recorded]:
+    """Resolve variable names (outputs or any other variable with a value) for recording."""
+    variables = {v.name: v for v in model_description.modelVariables}
+    out = []
+    for name in names:
+        v = variables.get(name)
+        if v is None:
+            raise ConfigError(f"{source}: {name!r} is not a variable of the FMU; its outputs "
+                              f"are: {', '.join(output_variables(model_description)) or 'none'}")
+        if v.type not in NUMERIC_TYPES:
+            raise ConfigError(f"{source}: {name!r} is a {v.type} variable; only numbers can "
+                              "be compared")
+        out.append(Recorded(v.name, v.type, v.valueReference, int(np.prod(v.shape or (1,)))))
+    return out
+
+
+def _getter(fmu, is_fmi2: bool, type_: str):
+    if type_ == "Enumeration":
+        return fmu.getInteger if is_fmi2 else fmu.getInt64
+    return getattr(fmu, "get" + type_)
+
+
+def _setter(fmu, is_fmi2: bool, type_: str):
+    if type_ == "Enumeration":
+        return fmu.setInteger if is_fmi2 else fmu.setInt64
+    return getattr(fmu, "set" + type_)
+
+
+class FmuRun:
+    """One instance of an FMU; `run` it once over a grid, then `close` it."""
+
+    # FmuPlant's FMI plumbing, used as it is (see the module docstring): instantiation with
+    # its logger, its Model Exchange integration, and its FMI errors as SimulationErrors.
+    _instantiate = FmuPlant._instantiate
+    _enter_continuous_time = FmuPlant._enter_continuous_time
+    _integrate = FmuPlant._integrate
+    _fmi_errors = FmuPlant._fmi_errors
+    _log_tail = FmuPlant._log_tail
+
+    def __init__(self, path: str | os.PathLike, interface: str, rtol: float,
+                 instance_name: str = "regress") -> None:
+        from fmpy import read_model_description
+        from fmpy.fmi2 import FMU2Model, FMU2Slave
+        from fmpy.fmi3 import FMU3Model, FMU3Slave
+
+        from cosim.archive import safe_extract
+
+        self.path = Path(path)
+        self.kind = interface
+        self.rtol = rtol
+        self.log = FmuLog()
+        self.time_s = float("nan")
+        self._solver = None
+        self._unzipdir = str(safe_extract(self.path, interface))
+        cwd = os.getcwd()  # FMPy may leave the working directory changed if loading fails
+        try:
+            md = read_model_description(self._unzipdir)
+            self.model_description = md
+            self.is_fmi2 = md.fmiVersion.startswith("2.")
+            type_ = md.coSimulation if interface == "cs" else md.modelExchange
+            cls = {("cs", True): FMU2Slave, ("cs", False): FMU3Slave,
+                   ("me", True): FMU2Model, ("me", False): FMU3Model}[(interface, self.is_fmi2)]
+            self.fmu = cls(guid=md.guid, unzipDirectory=self._unzipdir,
+                           modelIdentifier=type_.modelIdentifier, instanceName=instance_name)
+            self._instantiate(self.is_fmi2)
+        except Exception as e:
+            shutil.rmtree(self._unzipdir, ignore_errors=True)
+            if isinstance(e, PlantError):
+                raise
+            raise PlantError(f"cannot load {self.path.name}: {e}") from e
+        finally:
+            os.chdir(cwd)
+        self._closed = False
+
+    # -- the run ----------------------------------------------------------------------------
+
+    def run(self, grid: np.ndarray, inputs: InputTable | None, recorded: list[Recorded],
+            start_values: dict[str, float]) -> tuple[np.ndarray, str]:
+        """Run over the grid: (time and recorded columns at every point reached, why it
+        stopped early — "" when it completed). A failure ends the table where it happened."""
+        md = self.model_description
+        if self.kind == "me" and md.numberOfEventIndicators:
+            raise PlantError(
+                f"{self.path.name} has {md.numberOfEventIndicators} event indicator(s); the "
+                "project's Model Exchange integration handles no events yet, so it would "
+                "integrate it wrongly: run it as Co-Simulation (interface = \"cs\")")
+        names = inputs.names if inputs is not None else []
+        variables = {v.name: v for v in md.modelVariables}
+        u = inputs.samples(grid) if inputs is not None else np.zeros((len(grid), 0))
+        setters = [(_setter(self.fmu, self.is_fmi2, variables[n].type), variables[n])
+                   for n in names]
+        if self.kind == "me":
+            for j, (_, v) in enumerate(setters):
+                changes = np.flatnonzero(u[1:, j] != u[0, j])
+                if not inputs.continuous[j] and len(changes):
+                    raise ConfigError(
+                        f"{inputs.source}: the discrete input {v.name!r} changes at t = "
+                        f"{grid[changes[0] + 1]:.6g} s; Model Exchange sets discrete inputs in "
+                        "event mode only, which the project's integration has not yet: run it "
+                        "as Co-Simulation")
+        columns = [c for r in recorded for c in r.columns()]
+        rows = np.full((len(grid), len(columns) + 1), np.nan)
+        rows[:, 0] = grid
+        reached, message = 0, ""
+        try:
+            self._start(float(grid[0]), float(grid[-1]), setters, u[0], start_values)
+            rows[0, 1:] = self._record(recorded)
+            reached = 1
+            for k in range(len(grid) - 1):
+                t, t_next = float(grid[k]), float(grid[k + 1])
+                self.time_s = t
+                with self._fmi_errors("step"):
+                    self._set(setters, u[k])
+                    if self.kind == "cs":
+                        self.fmu.doStep(currentCommunicationPoint=t,
+                                        communicationStepSize=t_next - t)
+                    else:
+                        self._integrate(t, t_next)
+                self.time_s = t_next
+                rows[k + 1, 1:] = self._record(recorded)
+                reached = k + 2
+        except SimulationError as e:
+            message = str(e)
+        return as_table(["time", *columns], rows[:reached]), message
+
+    def _start(self, start_s: float, stop_s: float, setters, u0, start_values) -> None:
+        from fmpy.simulation import settable_in_initialization_mode, settable_in_instantiated
+
+        fmu = self.fmu
+        tolerance = self.rtol if self.kind == "cs" else None
+        self.time_s = start_s
+        with self._fmi_errors("initialisation"):
+            if self.is_fmi2:
+                fmu.setupExperiment(tolerance=tolerance, startTime=start_s, stopTime=stop_s)
+            rest = self._apply_start_values(start_values, settable_in_instantiated)
+            if self.is_fmi2:
+                fmu.enterInitializationMode()
+            else:
+                fmu.enterInitializationMode(tolerance=tolerance, startTime=start_s,
+                                            stopTime=stop_s)
+            rest = self._apply_start_values(rest, settable_in_initialization_mode)
+            self._set(setters, u0)
+            fmu.exitInitializationMode()
+            if self.kind == "me":
+                self._enter_continuous_time()
+        if rest:
+            raise ConfigError(f"{', '.join(map(repr, rest))}: no start value can be set for "
+                              f"{'this variable' if len(rest) == 1 else 'these variables'} of "
+                              f"{self.path.name} (a constant, or not a variable of it)")
+
+    def _apply_start_values(self, values: dict[str, float], settable) -> dict[str, float]:
+        try:
+            return apply_start_values(self.fmu, self.model_description, values, settable)
+        except FMICallException:
+            raise
+        except Exception as e:  # FMPy raises bare Exceptions for a value it cannot convert
+            raise ConfigError(f"{self.path.name}: {e}") from e
+
+    def _set(self, setters, values) -> None:
+        for (set_, v), value in zip(setters, values, strict=True):
+            set_([v.valueReference], [v._python_type(value)])
+
+    def _record(self, recorded: list[Recorded]) -> list[float]:
+        out: list[float] = []
+        for r in recorded:
+            get = _getter(self.fmu, self.is_fmi2, r.type)
+            with self._fmi_errors("reading outputs"):
+                values = get([r.value_reference]) if self.is_fmi2 else get(
+                    [r.value_reference], nValues=r.size)
+            out += [float(x) for x in values]
+        return out
+
+    # -- errors and closing -----------------------------------------------------------------
+
+    def close(self) -> None:
+        """Terminate, free the instance and the library, and delete the extracted files."""
+        if self._closed:
+            return
+        self._closed = True
+        for call in (self.fmu.terminate, self.fmu.freeInstance):
+            try:
+                call()
+            except Exception:  # an FMU in its error state may refuse; free it anyway
+                pass
+        shutil.rmtree(self._unzipdir, ignore_errors=True)
+
+    def __enter__(self) -> FmuRun:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

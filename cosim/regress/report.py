@@ -29,7 +29,7 @@ def rows(checks: list[CaseCheck]) -> list[tuple[str, ...]]:
     """One row per signal (and one per case-level problem)."""
     out = []
     for check in checks:
-        name = check.case.name
+        name = check.case.title
         out += [(name, "(case)", "—", "—", "—", f"FAIL: {p}") for p in check.problems]
         if check.comparison.grid_problem:
             out.append((name, "(time)", "—", "—", "—", f"FAIL: {check.comparison.grid_problem}"))
@@ -44,6 +44,11 @@ def rows(checks: list[CaseCheck]) -> list[tuple[str, ...]]:
     return out
 
 
+def notes(checks: list[CaseCheck]) -> list[str]:
+    """What a reader of the table should know about how cases ran (no verdict in them)."""
+    return [f"note: {c.case.title}: {n}" for c in checks for n in c.notes]
+
+
 def text_table(checks: list[CaseCheck]) -> str:
     """A fixed-width table for the terminal, and a last line counting failures."""
     body = rows(checks)
@@ -52,7 +57,8 @@ def text_table(checks: list[CaseCheck]) -> str:
              for r in [HEADER, *body]]
     if checks and checks[0].comparison.mode == "loose":
         lines.append("(loose mode: worst error = fraction of samples outside the band)")
-    failed = [c.case.name for c in checks if not c.passed]
+    lines += notes(checks)
+    failed = [c.case.title for c in checks if not c.passed]
     lines.append(f"{len(checks) - len(failed)} of {len(checks)} cases pass"
                  + (f"; failing: {', '.join(failed)}" if failed else ""))
     return "\n".join(lines)
@@ -79,6 +85,8 @@ def write_markdown(checks: list[CaseCheck], path: Path) -> list[Path]:
              "| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
     lines += ["| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in rows(checks)]
     failed = [c for c in checks if not c.passed]
+    if notes(checks):
+        lines += ["", *(f"- {n}" for n in notes(checks))]
     lines += ["", f"{len(checks) - len(failed)} of {len(checks)} cases pass."]
     plot_dir = path.parent / f"{path.stem}_plots"
     plots: dict[str, Writer] = {}
@@ -86,10 +94,11 @@ def write_markdown(checks: list[CaseCheck], path: Path) -> list[Path]:
         for s in check.comparison.failures:
             draw = _plot(check, s)
             if draw is not None:
-                name = f"{check.case.name}_{s.signal}.png"
+                title = check.case.title
+                name = f"{title.replace('/', '_')}_{s.signal}.png"
                 plots[name] = draw
-                lines += ["", f"## {check.case.name}: {s.signal}", "", s.describe(), "",
-                          f"![{check.case.name} {s.signal}]({plot_dir.name}/{name})"]
+                lines += ["", f"## {title}: {s.signal}", "", s.describe(), "",
+                          f"![{title} {s.signal}]({plot_dir.name}/{name})"]
     text = "\n".join(lines) + "\n"
     with locked(path.parent):
         remove_leftovers(path.parent, [path.name, plot_dir.name])
@@ -121,10 +130,10 @@ def _plot(check: CaseCheck, s: SignalCheck) -> Writer | None:
             top.plot(result["time"], result[s.signal], "C1--", lw=1, label="result")
             top.set_ylabel(s.signal)
             top.legend()
-            top.set_title(f"{check.case.name}: {s.signal}")
+            top.set_title(f"{check.case.title}: {s.signal}")
             error = np.abs(res - ref)
             bottom.semilogy(t, np.where(error > 0, error, np.nan), "C3-", lw=1, label="|error|")
-            tol = check.case.tolerances.get(s.signal)
+            tol = check.tolerances.get(s.signal)
             if tol is not None and len(ref):
                 allowed = tol.allowed(ref)
                 bottom.semilogy(t, allowed, "k:", lw=1, label="tolerance")

@@ -4,25 +4,29 @@ from __future__ import annotations
 
 import platform
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from cosim.errors import ConfigError, SimulationError
-from cosim.regress.cases import CASES, Case, stored_rows
-from cosim.regress.compare import Comparison, compare, compare_strict
+from cosim.errors import SimulationError
+from cosim.regress.cases import Case, ClosedLoopCase, FmuCase
+from cosim.regress.compare import Comparison, Tolerance, compare, compare_strict
 from cosim.regress.reference import (
     BadReference,
     Reference,
     paths,
+    read_csv,
     read_reference,
     write_reference,
+    write_series,
 )
-from cosim.regress.tolerances import MEASURED_CS_ME
+from cosim.regress.tolerances import CLOSED_LOOP, MEASURED_CS_ME, OPEN_LOOP
 
-# The references live beside the tests of the checkout this package runs from.
+# The project's own suite and references live beside the tests of the checkout this package
+# runs from.
 DEFAULT_REFERENCE_DIR = Path(__file__).resolve().parents[2] / "tests" / "reference"
+DEFAULT_SUITE = DEFAULT_REFERENCE_DIR / "suite.toml"
 
 
 @dataclass
@@ -34,6 +38,8 @@ class CaseCheck:
     result: np.ndarray  # every communication point of the new run
     reference: Reference
     problems: list[str]  # options or run failures that make the case fail whatever the series
+    tolerances: dict[str, Tolerance] = field(default_factory=dict)  # as compared, per signal
+    notes: list[str] = field(default_factory=list)  # what the reader should know; no verdict
 
     @property
     def passed(self) -> bool:
@@ -53,62 +59,128 @@ class CaseUpdate:
     files: list[Path]
 
 
-def select_cases(name: str | None = None) -> list[Case]:
-    """Every case, or the one named."""
-    if name is None:
-        return list(CASES.values())
-    if name not in CASES:
-        raise ConfigError(f"unknown regression case {name!r}; the cases are: "
-                          f"{', '.join(CASES)}")
-    return [CASES[name]]
+def own_suite():
+    """The project's own cases (tests/reference/suite.toml)."""
+    from cosim.regress.suite import load_suite
+
+    return load_suite(DEFAULT_SUITE)
+
+
+def select_cases(name: str | None = None, suite=None) -> list[Case]:
+    """Every case of the suite (default: the project's own), or the one named."""
+    return (suite or own_suite()).select(name)
+
+
+def case_folder(case: Case, reference_dir: Path) -> Path:
+    """A case's reference folder: its own cross-check folder, or reference_dir/<name>."""
+    if isinstance(case, FmuCase) and case.folder is not None:
+        return case.folder
+    return reference_dir / case.name
+
+
+@dataclass
+class _Inputs:
+    """The input table a run of the case uses, the file it came from, and what to store."""
+
+    table: np.ndarray | None = None
+    source: str = ""
+    copy: bytes | None = None  # the bytes of the case's inputs file, for `<case>_in.csv`
+    keep: bool = False  # the folder's own `_in.csv` is the input: leave it as it is
+
+
+def _inputs(case: Case, folder: Path) -> _Inputs:
+    if not isinstance(case, FmuCase):
+        return _Inputs()
+    stored = paths(folder, case.name)["in"]
+    if case.inputs is not None:
+        same = stored.exists() and stored.resolve() == case.inputs.resolve()
+        return _Inputs(read_csv(case.inputs, repeated_times=True), str(case.inputs),
+                       None if same else case.inputs.read_bytes(), keep=same)
+    if stored.exists():
+        return _Inputs(read_csv(stored, repeated_times=True), str(stored), keep=True)
+    return _Inputs(keep=True)
+
+
+def _stored_inputs_problem(case: Case, inputs: _Inputs, reference: Reference) -> str:
+    """Why the reference was not made from the inputs this run uses ("" when it was)."""
+    if inputs.copy is None:
+        return ""
+    stored = paths(reference.folder, case.name)["in"]
+    if reference.inputs is None:
+        return (f"{stored.name} is missing: the reference does not say which inputs it was "
+                f"made from (refresh it from {Path(inputs.source).name} with --update)")
+    a, b = reference.inputs, inputs.table
+    if a.dtype.names != b.dtype.names or len(a) != len(b) or any(
+            not np.array_equal(a[n], b[n]) for n in a.dtype.names):
+        return (f"the reference was made from other inputs: {stored} differs from "
+                f"{inputs.source} (an intended change? refresh with --update)")
+    return ""
 
 
 def check_case(case: Case, reference_dir: Path = DEFAULT_REFERENCE_DIR,
                mode: str = "strict") -> CaseCheck:
-    """Read the case's reference, run the case (from the stored inputs) and compare.
+    """Read the case's reference, run the case (from its inputs) and compare.
 
     The reference must cover what the case runs (`case.span()`), and its `_ref.opt` must state
     the case's options. Rows that disagree with their own `_ref.opt` therefore always fail the
     case: a CSV cut short under an intact `_ref.opt` fails the coverage check, a `_ref.opt`
     edited to match the short CSV fails the options check (and the coverage check too).
     """
-    ref = read_reference(reference_dir / case.name, case.name)
-    wants_inputs = case.input_table() is not None
-    if wants_inputs and ref.inputs is None:
-        raise BadReference(f"{ref.folder / (case.name + '_in.csv')}: file not found; case "
-                           f"{case.name!r} is driven from it")
+    folder = case_folder(case, reference_dir)
+    ref = read_reference(folder, case.name)
+    inputs = _inputs(case, folder)
     problems = [f"reference {name} is {ref.options[name]:g}, the case uses {value:g} (an "
                 "intended change? refresh with --update)"
                 for name, value in case.options.items() if ref.options[name] != value]
-    outcome = case.simulate(ref.inputs if wants_inputs else None)
+    if problem := _stored_inputs_problem(case, inputs, ref):
+        problems.append(problem)
+    columns = list(ref.data.dtype.names[1:]) if isinstance(case, FmuCase) and (
+        case.crosscheck) else None
+    outcome = case.simulate(inputs.table, inputs.source, columns)
     if outcome.message:
         problems.append(f"the run failed: {outcome.message.splitlines()[0]}")
-    comparison = compare(outcome.data, ref.data, case.tolerances, case.span(), mode)
-    return CaseCheck(case, comparison, outcome.data, ref, problems)
+    tolerances = case.tolerances_for(ref.data)
+    comparison = compare(outcome.data, ref.data, tolerances, case.span(ref.data), mode)
+    notes = [n for n in [_note(case, inputs)] if n]
+    return CaseCheck(case, comparison, outcome.data, ref, problems, tolerances, notes)
+
+
+def _note(case: Case, inputs: _Inputs) -> str:
+    return case.input_note(inputs.table, inputs.source) if isinstance(case, FmuCase) else ""
 
 
 def update_case(case: Case, reference_dir: Path = DEFAULT_REFERENCE_DIR) -> CaseUpdate:
-    """Run the case and rewrite its reference folder; report how the series changed."""
-    folder = reference_dir / case.name
+    """Run the case and rewrite its reference folder; report how the series changed.
+
+    A cross-check folder's `_ref.csv` alone is rewritten: its `_ref.opt`, `_in.csv` and
+    ReadMe are its owner's, and the case was read from them."""
+    folder = case_folder(case, reference_dir)
     had_reference = paths(folder, case.name)["ref"].exists()
     try:
         old, unreadable = read_reference(folder, case.name), ""
     except BadReference as e:
         old, unreadable = None, str(e)
-    inputs = case.input_table()
-    outcome = case.simulate(inputs)
+    inputs = _inputs(case, folder)
+    columns = None
+    if isinstance(case, FmuCase) and case.crosscheck and old is not None:
+        columns = list(old.data.dtype.names[1:])  # the variables the folder compares
+    outcome = case.simulate(inputs.table, inputs.source, columns)
     if outcome.message:
         raise SimulationError(f"case {case.name}: the run failed, so its reference was not "
                               f"written: {outcome.message}")
-    data = stored_rows(case, outcome.data)
-    files = write_reference(folder, case.name, data, case.options, readme(case, len(data)),
-                            inputs)
+    data = case.stored_rows(outcome.data)
+    if isinstance(case, FmuCase) and case.crosscheck:
+        files = [write_series(folder, case.name, data)]
+    else:
+        text = readme(case, len(data), _note(case, inputs))
+        files = write_reference(folder, case.name, data, case.options, text, inputs.copy,
+                                keep_inputs=inputs.keep)
     if old is None and not had_reference:
         return CaseUpdate(case.name, "new", f"{len(data)} rows", files)
     if old is None:
         return CaseUpdate(case.name, "changed", f"{len(data)} rows replace an unreadable "
                           f"reference: {unreadable}", files)
-    change = compare_strict(data, old.data, case.tolerances, case.span())
+    change = compare_strict(data, old.data, case.tolerances_for(old.data), case.span(data))
     options = [f"{name} {old.options[name]:g} → {value:g}" for name, value in case.options.items()
                if old.options[name] != value]
     if options:
@@ -123,34 +195,57 @@ def update_case(case: Case, reference_dir: Path = DEFAULT_REFERENCE_DIR) -> Case
     return CaseUpdate(case.name, "changed", change.summary(), files)
 
 
-def readme(case: Case, rows: int) -> str:
+def _measured(case: Case, units: dict[str, str]) -> bool:
+    """Every compared signal has the project's measured tolerance (tolerances.py)."""
+    built_in = CLOSED_LOOP | OPEN_LOOP
+    signals = [n for n in case.tolerances if n in units]
+    return bool(signals) and all(case.tolerances[n] == built_in.get(n) for n in signals)
+
+
+def _command(case: Case) -> str:
+    suite = "" if case.suite in (None, DEFAULT_SUITE) else f" --suite {case.suite.name}"
+    return f"maglev-cosim regress{suite} --update --case {case.name}"
+
+
+def readme(case: Case, rows: int, note: str = "") -> str:
     """The case folder's ReadMe.md: how the reference was produced and how it is compared."""
     import fmpy
 
     units = case.units()
-    table = "\n".join(
-        f"| `{name}` | {units.get(name) or '1'} | {tol.atol:g} | {tol.rtol:g} | "
-        f"{MEASURED_CS_ME.get(name, float('nan')):.3g} |"
-        for name, tol in case.tolerances.items() if name in units)
-    inputs = (f"- `{case.name}_in.csv`: the inputs (FMU variable names and units), one row per "
-              "communication point, each held over the following step\n"
-              if case.input_table() is not None else "")
+    if isinstance(case, FmuCase):
+        rule = ("each held over the following step" if case.input_rule == "hold" else
+                "interpolated linearly between rows (a repeated time is a jump); the value "
+                "at the start of each step is held over the step")
+        inputs = (f"- `{case.name}_in.csv`: the inputs (FMU variable names and units), "
+                  + ("one row per communication point, " if case.input_rule == "hold" else "")
+                  + f"{rule}\n" if case.inputs is not None else "")
+        if note:
+            inputs += f"- note: {note}\n"
+    else:
+        inputs = ""
     stored = ("every communication point" if case.keep_every == 1 else
               f"every {case.keep_every}th communication point "
               f"({case.keep_every * case.step_s:g} s) and the last")
-    return f"""# {case.name}
+    version = case.fmi_version or case.model_description().fmiVersion.split(".")[0]
+    head = f"""# {case.name}
 
 Regression reference of maglev-cosim: {case.describe()}.
 
-- plant: `{case.fmu_path().name}` (FMI {case.fmi_version}), {case.interface.upper()}
+- plant: `{case.fmu_path().name}` (FMI {version}), {case.interface.upper()}
 - step {case.step_s:g} s, stop {case.stop_s:g} s, solver rtol {case.rtol:g}: `{case.name}_ref.opt`
 - stored: {stored}, {rows} rows of `{case.name}_ref.csv` (time first, units below)
-- produced by `maglev-cosim regress --update --case {case.name}`, with FMPy \
+- produced by `{_command(case)}`, with FMPy \
 {fmpy.__version__}, NumPy {np.__version__}, Python {sys.version_info.major}.\
 {sys.version_info.minor} on {platform.system()} {platform.machine()}
 {inputs}
 `maglev-cosim regress` passes a signal when, at every stored time, \
-|result − reference| ≤ atol + rtol·|reference|. The defaults are about five times the largest \
+|result − reference| ≤ atol + rtol·|reference|."""
+    if _measured(case, units):
+        table = "\n".join(
+            f"| `{name}` | {units.get(name) or '1'} | {tol.atol:g} | {tol.rtol:g} | "
+            f"{MEASURED_CS_ME.get(name, float('nan')):.3g} |"
+            for name, tol in case.tolerances.items() if name in units)
+        return f"""{head} The defaults are about five times the largest \
 CS-vs-ME difference measured over all cases (run to run and FMI 2 against FMI 3 are bit for \
 bit identical); see `cosim/regress/tolerances.py`.
 
@@ -158,3 +253,20 @@ bit identical); see `cosim/regress/tolerances.py`.
 |---|---|---|---|---|
 {table}
 """
+    names = [n for n in (case.outputs or units) if n in units] if isinstance(
+        case, FmuCase) and case.outputs else [n for n in case.tolerances if n in units]
+    table = "\n".join(f"| `{name}` | {units.get(name) or '1'} | {case.tolerances[name].atol:g} | "
+                      f"{case.tolerances[name].rtol:g} |"
+                      for name in names if name in case.tolerances)
+    return f"""{head} A signal without a tolerance of its own below is \
+compared to a millionth of its range in the reference (`default_tolerance` in \
+`cosim/regress/tolerances.py`).
+
+| signal | unit | atol | rtol |
+|---|---|---|---|
+{table}
+"""
+
+
+__all__ = ["CaseCheck", "CaseUpdate", "ClosedLoopCase", "FmuCase", "check_case",
+           "update_case", "select_cases", "own_suite", "DEFAULT_SUITE", "DEFAULT_REFERENCE_DIR"]

@@ -17,6 +17,8 @@ gap: ≥ 1.2e-5 m; a 1 % gain on the gap deviation: ≥ 5.7e-5 m).
 
 from __future__ import annotations
 
+import numpy as np
+
 from cosim.regress.compare import Tolerance
 
 RTOL = 1e-9
@@ -49,3 +51,20 @@ _OPEN_LOOP = {
 CLOSED_LOOP: dict[str, Tolerance] = {k: Tolerance(a, RTOL) for k, (a, _) in _CLOSED_LOOP.items()}
 OPEN_LOOP: dict[str, Tolerance] = {k: Tolerance(a, RTOL) for k, (a, _) in _OPEN_LOOP.items()}
 MEASURED_CS_ME: dict[str, float] = {k: m for k, (_, m) in (_CLOSED_LOOP | _OPEN_LOOP).items()}
+
+
+# Any other FMU's signal (an `fmu` case's, a cross-check folder's) that its case gives no
+# tolerance: a millionth of the signal's own scale, its range in the reference. Same FMU, same
+# interface, same machine is bit for bit identical (measured, as above); FMPy's
+# simulate_fmu on the same FMU and inputs is bit for bit the same in Co-Simulation and, in
+# Model Exchange at RelTol 1e-10, a few 1e-7 of the range away (tests/crosscheck/ReadMe.md).
+DEFAULT_FRACTION = 1e-6
+
+
+def default_tolerance(reference: np.ndarray) -> Tolerance:
+    """atol = DEFAULT_FRACTION · the signal's scale: its range (max − min) in the reference;
+    its largest |value| when it is constant; 1 (in its unit) when it is zero throughout."""
+    scale = float(np.ptp(reference)) if len(reference) else 0.0
+    if scale == 0.0:
+        scale = float(np.max(np.abs(reference))) if len(reference) else 0.0
+    return Tolerance(DEFAULT_FRACTION * (scale or 1.0), 0.0)

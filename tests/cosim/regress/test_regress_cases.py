@@ -1,9 +1,12 @@
-"""Every case against its committed reference; the references stay small; new entries work."""
+"""Every case of the project's suite against its committed reference; the references stay
+small; a case made in code works too."""
 
 import pytest
 
-from cosim.regress.cases import CASES, ClosedLoopCase, own_fmu, own_map
-from cosim.regress.runner import check_case, update_case
+from cosim.regress.cases import ClosedLoopCase, FmuCase, own_fmu, own_map
+from cosim.regress.runner import check_case, own_suite, update_case
+
+CASES = own_suite().cases
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -30,12 +33,17 @@ def test_every_case_folder_has_the_cross_check_files(reference_dir):
         folder = reference_dir / name
         files = {p.name for p in folder.iterdir()}
         expected = {f"{name}_ref.csv", f"{name}_ref.opt", "ReadMe.md"}
-        if case.input_table() is not None:
+        if isinstance(case, FmuCase) and case.inputs is not None:
             expected.add(f"{name}_in.csv")
         assert files == expected, name
 
 
-def test_a_new_case_with_its_own_plant_and_map_is_one_entry(tmp_path):
+def test_the_suite_holds_the_project_s_28_cases():
+    assert len(CASES) == 28
+    assert sum(isinstance(c, FmuCase) for c in CASES.values()) == 4
+
+
+def test_a_case_made_in_code_with_its_own_plant_and_map_runs(tmp_path):
     case = ClosedLoopCase("extra-dobc-track", "dobc", "track", plant=own_fmu(3),
                           plant_map=own_map, stop_s=1.0)
     assert update_case(case, tmp_path).status == "new"

@@ -5,10 +5,10 @@ import pytest
 from fmpy.util import validate_result
 from numpy.lib import recfunctions as rfn
 
-from cosim.regress.cases import CASES, stored_rows
 from cosim.regress.compare import compare_loose, compare_strict
-from cosim.regress.runner import check_case
+from cosim.regress.runner import check_case, own_suite
 
+CASES = own_suite().cases
 CASE = "dobc-track-cs-fmi2"
 SPAN = CASES[CASE].span()  # 0 to 5 s, stored every 20 ms
 
@@ -21,7 +21,7 @@ def run(checks):
 
 
 def reference_from(data):
-    return stored_rows(CASES[CASE], data)
+    return CASES[CASE].stored_rows(data)
 
 
 def test_a_result_against_its_own_rows_passes_with_zero_error(run):

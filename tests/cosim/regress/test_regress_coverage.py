@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from cosim.regress.cases import CASES, stored_rows
 from cosim.regress.compare import MAX_GAP, compare_loose, compare_strict
-from cosim.regress.runner import check_case, update_case
+from cosim.regress.runner import check_case, own_suite, update_case
 
+CASES = own_suite().cases
 CASE = "dobc-track-cs-fmi2"  # a 0–5 s run, stored every 20 ms
 WORKTREE = Path(__file__).resolve().parents[3]
 
@@ -19,7 +19,7 @@ WORKTREE = Path(__file__).resolve().parents[3]
 @pytest.fixture(scope="module")
 def run(checks):
     check = checks[CASE]
-    return check.result, stored_rows(check.case, check.result), check.case.tolerances
+    return check.result, check.case.stored_rows(check.result), check.case.tolerances
 
 
 def span():
@@ -77,7 +77,7 @@ def test_the_last_row_may_be_closer_than_the_interval(run):
     result, _, tol = run
     # a run to 4.99 s: rows every 20 ms, and the last one (always kept) 10 ms after 4.98 s
     short = result[result["time"] <= 4.99 + 1e-9]
-    ref = stored_rows(CASES[CASE], short)
+    ref = CASES[CASE].stored_rows(short)
     assert ref["time"][-1] - ref["time"][-2] == pytest.approx(0.01)
     c = compare_strict(short, ref, tol, type(span())(0.0, 4.99, span().interval_s))
     assert c.passed, c.summary()

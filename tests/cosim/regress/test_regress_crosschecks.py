@@ -3,9 +3,11 @@
 import fmpy
 import pytest
 
-from cosim.regress.cases import CASES, stored_rows
 from cosim.regress.compare import compare_strict
+from cosim.regress.runner import own_suite
 from fmu.parameters import PAPER
+
+CASES = own_suite().cases
 
 ALL = sorted({n.rsplit("-", 2)[0] for n in CASES})
 
@@ -17,7 +19,7 @@ def ratio(comparison):
 def fresh_rows(check):
     """This machine's run of a case, at the stored times: cross-checks compare like with like,
     so that another platform's last digits in the committed references cannot enter."""
-    return stored_rows(check.case, check.result)
+    return check.case.stored_rows(check.result)
 
 
 @pytest.mark.parametrize("version", [2, 3])

@@ -1,0 +1,119 @@
+"""Cross-check folders: every model folder of the FMI cross-check layout as an `fmu` case.
+
+A model folder is a folder `<model>/` holding `<model>.fmu` (FMI-CROSS-CHECK-RULES.md, 9.1.4):
+
+| file               | role                                                                 |
+|--------------------|----------------------------------------------------------------------|
+| `<model>.fmu`      | the FMU                                                              |
+| `<model>_ref.opt`  | StartTime, StopTime, StepSize (the communication step), RelTol; the |
+|                    | optional OutputIntervalLength is the spacing of the reference's rows |
+| `<model>_ref.csv`  | the reference, compared column by column (`--update` rewrites it)    |
+| `<model>_in.csv`   | the inputs, if any: read by the cross-check rule ("linear", see      |
+|                    | cosim/regress/inputs.py), each step holding the value at its start   |
+
+Its interface is the FMI type the layout files it under: the nearest enclosing folder named
+`cs` or `me` (as in the cross-check repository's `fmus/2.0/cs/...`), else the FMU's only one.
+A signal is compared to a millionth of its range in the reference (the cross-check layout has
+no tolerances; `default_tolerance` in cosim/regress/tolerances.py), strictly at every row of
+`_ref.csv`, whose times must be communication points; `--loose` applies the cross-check's own
+band test instead. A case is named by its folder's path under the tree's root.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from cosim.errors import ConfigError
+from cosim.regress.cases import FmuCase, Where
+from cosim.regress.reference import BadReference, paths, read_opt
+
+INTERFACE_FOLDERS = ("cs", "me")
+
+
+def model_folders(root: Path) -> list[Path]:
+    """Every folder under root (root included) that holds `<its name>.fmu`, sorted."""
+    found = [p.parent for p in root.rglob("*.fmu") if p.stem == p.parent.name]
+    return sorted(set(found))
+
+
+def _interface(folder: Path, root: Path, fmu: Path) -> str:
+    for parent in [folder, *folder.parents]:
+        if parent.name in INTERFACE_FOLDERS:
+            return parent.name
+        if parent == root:
+            break
+    from fmpy import read_model_description
+
+    try:
+        md = read_model_description(str(fmu))
+    except Exception as e:  # FMPy raises bare Exceptions for a broken archive
+        raise ConfigError(f"{fmu}: cannot read its model description: {e}") from None
+    has = [k for k, v in (("cs", md.coSimulation), ("me", md.modelExchange)) if v is not None]
+    if len(has) != 1:
+        raise ConfigError(f"{folder}: {fmu.name} has {' and '.join(has) or 'no'} interfaces "
+                          "and its folder does not say which to run: put the model folder "
+                          "under a folder named cs or me, as the cross-check layout does")
+    return has[0]
+
+
+def crosscheck_case(folder: Path, root: Path) -> FmuCase:
+    """The `fmu` case of one model folder."""
+    model = folder.name
+    files = paths(folder, model)
+    fmu = folder / f"{model}.fmu"
+    if not files["opt"].exists():
+        raise BadReference(f"{files['opt']}: file not found; a model folder states its "
+                           "options there (StartTime, StopTime, StepSize, RelTol, one "
+                           "'Name, value' per line)")
+    options = read_opt(files["opt"])
+    step = options["StepSize"]
+    if step == 0:
+        raise BadReference(f"{files['opt']}: StepSize is 0 (a variable-step solver); a run "
+                           "here needs the communication step: set StepSize")
+    keep_every = 1
+    if "OutputIntervalLength" in options:
+        ratio = options["OutputIntervalLength"] / step
+        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise BadReference(f"{files['opt']}: OutputIntervalLength "
+                               f"{options['OutputIntervalLength']:g} s is not a whole number "
+                               f"of steps (StepSize {step:g} s)")
+        keep_every = round(ratio)
+    from cosim.master import grid_size
+
+    try:
+        grid_size(options["StartTime"], options["StopTime"], step)
+    except ConfigError as e:
+        raise BadReference(f"{files['opt']}: {e}") from None
+    label = folder.relative_to(root).as_posix() if folder != root else model
+    return FmuCase(
+        model, fmu=fmu, interface=_interface(folder, root, fmu), start_s=options["StartTime"],
+        stop_s=options["StopTime"], step_s=step, rtol=options["RelTol"], keep_every=keep_every,
+        folder=folder, label=label,
+        where=Where({"inputs": str(files["in"]), "outputs": str(files["ref"]) + ":1"},
+                    str(folder)))
+
+
+def find_cases(root: Path, name: str | None = None, update: bool = False) -> list[FmuCase]:
+    """The cases of every model folder under root, or of those named `name` (a model, or a
+    folder path under root). Without update, a folder must hold its `_ref.csv`."""
+    if not root.is_dir():
+        raise ConfigError(f"--crosscheck {root}: no such folder")
+    folders = model_folders(root)
+    if not folders:
+        raise ConfigError(f"--crosscheck {root}: no model folder under it (a folder <model>/ "
+                          "holding <model>.fmu and <model>_ref.opt)")
+    if name is not None:
+        labels = {f: f.relative_to(root).as_posix() if f != root else f.name for f in folders}
+        chosen = [f for f in folders if name in (f.name, labels[f])]
+        if not chosen:
+            raise ConfigError(f"unknown regression case {name!r}; the model folders are: "
+                              f"{', '.join(labels.values())}")
+        folders = chosen
+    cases = [crosscheck_case(f, root) for f in folders]
+    if not update:
+        for case in cases:
+            ref = paths(case.folder, case.name)["ref"]
+            if not ref.exists():
+                raise BadReference(f"{ref}: file not found (write it with `maglev-cosim "
+                                   f"regress --crosscheck {root} --update --case {case.label}`)")
+    return cases
