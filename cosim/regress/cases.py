@@ -276,7 +276,8 @@ class FmuCase(_Case):
         from cosim.regress.inputs import input_table
 
         table = input_table(inputs, self.model_description(), self.input_rule, source)
-        return table.held_differently(time_grid(self.start_s, self.stop_s, self.step_s))
+        return table.held_differently(time_grid(self.start_s, self.stop_s, self.step_s),
+                                      self.interface)
 
 
 def _variables_of(columns: list[str], md, where: str) -> list[str]:

@@ -86,19 +86,35 @@ class InputTable:
         """`at` for every communication point: one row per point, one column per input."""
         return np.array([self.at(float(t)) for t in grid]).reshape(len(grid), len(self.names))
 
-    def held_differently(self, grid: np.ndarray) -> str:
-        """Where holding the values at each t_k over [t_k, t_k+1] is not what the table says
-        within that step ("" when it never is): the first such input and step."""
+    def held_differently(self, grid: np.ndarray, interface: str) -> str:
+        """Where holding each t_k's values over [t_k, t_k+1] is not what the table says ("" when
+        it never is): the first such input and step.
+
+        Model Exchange: any change of an input within a step (the cross-check rule would feed
+        a ramp to the integrator). Co-Simulation: a jump within a step, or a held value that
+        changes there (a ramp sampled at t_k is the rule itself for an FMU given no input
+        derivatives)."""
         times = self.data["time"]
         held = self.samples(grid)
         first = np.searchsorted(times, grid[:-1], side="right")  # rows inside each step
         last = np.searchsorted(times, grid[1:], side="left")
         for j, name in enumerate(self.names):
+            column = self.data[name]
+            scale = 1e-12 * max(1.0, float(np.max(np.abs(column))))  # FMPy's interpolation
+            linear = self.rule == "linear" and self.continuous[j]  # rounds a flat segment
             for k in range(len(grid) - 1):
-                inside = [self._value(j, float(t), after_event=True)
-                          for t in times[first[k]:last[k]] if not math.isclose(t, grid[k + 1])]
-                end = self._value(j, float(grid[k + 1]), after_event=False)
-                if any(v != held[k, j] for v in [*inside, end]):
+                inside = [i for i in range(first[k], last[k]) if not (
+                    math.isclose(times[i], grid[k]) or math.isclose(times[i], grid[k + 1]))]
+                if interface == "me":
+                    values = [self._value(j, float(times[i]), after_event=True) for i in inside]
+                    values.append(self._value(j, float(grid[k + 1]), after_event=False))
+                    changed = any(abs(v - held[k, j]) > scale for v in values)
+                elif linear:  # a repeated time inside the step is a jump there
+                    changed = any(i + 1 < len(times) and times[i + 1] == times[i]
+                                  and column[i + 1] != column[i] for i in inside)
+                else:
+                    changed = any(column[i] != held[k, j] for i in inside)
+                if changed:
                     return (f"input {name!r} of {self.source} changes within the step from "
                             f"t = {grid[k]:.6g} s; the run holds its value at the start of "
                             "each step")
