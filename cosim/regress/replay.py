@@ -139,7 +139,7 @@ class FmuRun:
             raise PlantError(
                 f"{self.path.name} has {md.numberOfEventIndicators} event indicator(s); the "
                 "project's Model Exchange integration handles no events yet, so it would "
-                "integrate it wrongly: run it as Co-Simulation (interface = \"cs\")")
+                "integrate it wrongly: run it as Co-Simulation")
         names = inputs.names if inputs is not None else []
         variables = {v.name: v for v in md.modelVariables}
         u = inputs.samples(grid) if inputs is not None else np.zeros((len(grid), 0))
