@@ -62,21 +62,28 @@ class InputTable:
 
     def _value(self, j: int, t: float, after_event: bool) -> float:
         times, column = self.data["time"], self.data[self.names[j]]
-        if self.rule == "linear" and self.continuous[j]:
+        linear = self.rule == "linear" and self.continuous[j]
+        if linear and after_event:
             values, _ = Input.interpolate(time=t, t=times, table=column[np.newaxis, :],
-                                          after_event=after_event)
+                                          after_event=True)
             return float(values[0])
-        # held: the last row at or before t (to rounding, as FMPy compares times), or for
-        # the left limit at t the last row before it
-        if after_event:
+        if after_event:  # held: the last row at or before t (to rounding, as FMPy compares)
             n = int(np.searchsorted(times, t, side="right"))
             while n < len(times) and math.isclose(times[n], t):
                 n += 1
-        else:
-            n = int(np.searchsorted(times, t, side="left"))
-            while n > 0 and math.isclose(times[n - 1], t):
-                n -= 1
-        return float(column[max(n - 1, 0)])
+            return float(column[max(n - 1, 0)])
+        # the left limit at t: rows at t (to rounding) are not reached yet
+        n = int(np.searchsorted(times, t, side="left"))
+        while n > 0 and math.isclose(times[n - 1], t):
+            n -= 1
+        if not linear or n == 0:
+            return float(column[max(n - 1, 0)])
+        if n == len(times):
+            return float(column[-1])
+        if math.isclose(times[n], t):
+            return float(column[n])  # continuous from the left up to a row at t
+        t0, t1, v0, v1 = times[n - 1], times[n], column[n - 1], column[n]
+        return float(v0 + (v1 - v0) * (t - t0) / (t1 - t0))
 
     def at(self, t: float) -> list[float]:
         """Every input's value from t on (after a jump at t): what a step from t holds."""

@@ -172,7 +172,7 @@ def update_case(case: Case, reference_dir: Path = DEFAULT_REFERENCE_DIR) -> Case
     if isinstance(case, FmuCase) and case.crosscheck:
         files = [write_series(folder, case.name, data)]
     else:
-        text = readme(case, len(data), _note(case, inputs))
+        text = readme(case, data, _note(case, inputs))
         files = write_reference(folder, case.name, data, case.options, text, inputs.copy,
                                 keep_inputs=inputs.keep)
     if old is None and not had_reference:
@@ -203,15 +203,18 @@ def _measured(case: Case, units: dict[str, str]) -> bool:
 
 
 def _command(case: Case) -> str:
-    suite = "" if case.suite in (None, DEFAULT_SUITE) else f" --suite {case.suite.name}"
+    own = case.suite is None or case.suite.resolve() == DEFAULT_SUITE
+    suite = "" if own else f" --suite {case.suite.name}"
     return f"maglev-cosim regress{suite} --update --case {case.name}"
 
 
-def readme(case: Case, rows: int, note: str = "") -> str:
-    """The case folder's ReadMe.md: how the reference was produced and how it is compared."""
+def readme(case: Case, data: np.ndarray, note: str = "") -> str:
+    """The case folder's ReadMe.md: how the reference `data` was produced and how it is
+    compared."""
     import fmpy
 
     units = case.units()
+    rows = len(data)
     if isinstance(case, FmuCase):
         rule = ("each held over the following step" if case.input_rule == "hold" else
                 "interpolated linearly between rows (a repeated time is a jump); the value "
@@ -253,17 +256,16 @@ bit identical); see `cosim/regress/tolerances.py`.
 |---|---|---|---|---|
 {table}
 """
-    names = [n for n in (case.outputs or units) if n in units] if isinstance(
-        case, FmuCase) and case.outputs else [n for n in case.tolerances if n in units]
-    table = "\n".join(f"| `{name}` | {units.get(name) or '1'} | {case.tolerances[name].atol:g} | "
-                      f"{case.tolerances[name].rtol:g} |"
-                      for name in names if name in case.tolerances)
-    return f"""{head} A signal without a tolerance of its own below is \
-compared to a millionth of its range in the reference (`default_tolerance` in \
+    compared = case.tolerances_for(data)
+    table = "\n".join(f"| `{name}` | {units.get(name) or '1'} | {tol.atol:.3g} | {tol.rtol:g} | "
+                      f"{'' if name in case.tolerances else 'default'} |"
+                      for name, tol in compared.items())
+    return f"""{head} The tolerances below are the case's own, or by default a \
+millionth of the signal's range in this reference (`default_tolerance` in \
 `cosim/regress/tolerances.py`).
 
-| signal | unit | atol | rtol |
-|---|---|---|---|
+| signal | unit | atol | rtol | |
+|---|---|---|---|---|
 {table}
 """
 

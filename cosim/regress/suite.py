@@ -108,7 +108,8 @@ class _Lines:
             header = re.match(rf"^\s*\[\[?\s*({_DOTTED})\s*\]\]?", line)
             if header:
                 current = _split(header.group(1))
-                self.first.setdefault(current, number)
+                for n in range(1, len(current) + 1):  # [case.a] is where [case] starts too
+                    self.first.setdefault(current[:n], number)
                 continue
             key = re.match(rf"^\s*({_DOTTED})\s*=", line)
             if key:
@@ -296,15 +297,20 @@ def _case_tolerances(s: _Spec, named: dict, kind: str) -> dict[str, Tolerance]:
 
 
 def _grid(s: _Spec, start: float, stop: float, step: float) -> None:
-    from cosim.master import grid_size
+    """The run must end on a communication point (the master's grid t0 + k·h)."""
+    from cosim.master import MAX_STEPS
 
     if not stop > start:
         raise s.error("stop_s", f"stop_s ({stop:g} s) must be after start_s ({start:g} s)")
-    try:
-        grid_size(start, stop, step)
-    except ConfigError as e:
-        raise s.error("step_s", f"{e} (step_s = {step:g} s, from {start:g} to "
-                      f"{stop:g} s)") from None
+    steps = (stop - start) / step
+    if not steps <= MAX_STEPS:
+        raise s.error("step_s", f"{steps:.3g} steps of {step:g} s from {start:g} to {stop:g} "
+                      f"s is more than {MAX_STEPS:.0e}: use a larger step_s")
+    n = round(steps)
+    if n < 1 or abs(start + n * step - stop) > 1e-9 * max(1.0, abs(stop)):
+        raise s.error("step_s", f"stop_s − start_s = {stop - start:g} s is not a whole number "
+                      f"of steps of {step:g} s: use stop_s = {start + max(n, 1) * step:g}, or "
+                      "another step_s")
 
 
 def _keep_every(s: _Spec, step: float, default_s: float | None) -> int:
@@ -376,7 +382,7 @@ def _closed_loop(s: _Spec, fmu: Path | None, version: int | None,
         stop_s=numbers["stop_s"], start_s=numbers["start_s"], rtol=numbers["rtol"],
         keep_every=_keep_every(s, numbers["step_s"], CLOSED_LOOP_RECORD_S),
         run_options=run_options, tolerances={**CLOSED_LOOP, **tolerances},
-        plant_map_file=plant_map, where=s.places())
+        plant_map_file=plant_map, where=s.places(), suite=s.lines.path)
 
 
 def _fmu(s: _Spec, fmu: Path | None, version: int | None,
@@ -428,7 +434,8 @@ def _fmu(s: _Spec, fmu: Path | None, version: int | None,
         input_rule=s.string("input_rule", RULES, "linear"),
         outputs=tuple(outputs) if outputs is not None else None, start_s=start, stop_s=stop,
         step_s=step, rtol=rtol, keep_every=_keep_every(s, step, None),
-        start_values=start_values, tolerances=tolerances, where=s.places())
+        start_values=start_values, tolerances=tolerances, where=s.places(),
+        suite=s.lines.path)
 
 
 def _check_fmu(s: _Spec, md, fmu: Path, version: int | None, interface: str) -> None:
