@@ -1,0 +1,71 @@
+"""A user's test file collects a cross-check tree's or a suite's cases with one line, and a
+failing case fails with the comparator's table."""
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+pytest_plugins = ["pytester"]
+
+WORKTREE = Path(__file__).resolve().parents[3]
+
+USER_TEST = """\
+from cosim.regress.pytest_cases import regression_tests
+
+test_my_fmu = regression_tests(crosscheck="crosscheck")
+"""
+
+
+@pytest.fixture
+def user_project(pytester, monkeypatch, crosscheck_tree):
+    """A user's folder: three of the cross-check folders and the one-line test file."""
+    monkeypatch.setenv("PYTHONPATH", str(WORKTREE))
+    for label in ("openmodelica/cs/add", "openmodelica/me/MassSpringSubSystem2",
+                  "pythonfmu/cs/Lag"):
+        shutil.copytree(crosscheck_tree / label, pytester.path / "crosscheck" / label)
+    pytester.makepyfile(test_my_fmu=USER_TEST)
+    return pytester
+
+
+def test_one_line_collects_every_model_folder_as_a_test(user_project):
+    result = user_project.runpytest_subprocess("-v", "-p", "no:cacheprovider")
+    result.assert_outcomes(passed=3)
+    result.stdout.fnmatch_lines([
+        "*test_my_fmu.py::test_my_fmu[[]openmodelica/cs/add[]] PASSED*",
+        "*test_my_fmu.py::test_my_fmu[[]openmodelica/me/MassSpringSubSystem2[]] PASSED*",
+        "*test_my_fmu.py::test_my_fmu[[]pythonfmu/cs/Lag[]] PASSED*",
+    ])
+
+
+def test_a_failing_case_fails_with_the_comparator_s_table(user_project):
+    ref = user_project.path / "crosscheck/openmodelica/cs/add/add_ref.csv"
+    lines = ref.read_text().splitlines()
+    lines[31] = "0.3,3.5"  # y at t = 0.3 s was 3 (its range, and so its tolerance, grows)
+    ref.write_text("\n".join(lines) + "\n")
+    result = user_project.runpytest_subprocess("-p", "no:cacheprovider")
+    result.assert_outcomes(passed=2, failed=1)
+    result.stdout.fnmatch_lines([
+        "*openmodelica/cs/add: y: fails first at t = 0.3 s; worst error 0.5 > 4.5e-06*",
+        "case*signal*worst error*tolerance*at t [[]s[]]*result",
+        "openmodelica/cs/add*y*0.5*4.5e-06*0.3*FAIL from t = 0.3 s",
+        "0 of 1 cases pass; failing: openmodelica/cs/add",
+    ])
+    assert "Traceback" not in result.stdout.str()
+    assert "pytest_cases.py" not in result.stdout.str()  # no frames of the helper: the table
+
+
+def test_a_suite_and_a_bad_path_from_the_helper(user_project):
+    user_project.makepyfile(test_suite="""\
+        import pytest
+        from cosim.regress.pytest_cases import assert_passes, cases
+
+        @pytest.mark.parametrize("case", cases(suite="no_such_suite.toml"))
+        def test_mine(case):
+            assert_passes(case)
+    """)
+    result = user_project.runpytest_subprocess("-p", "no:cacheprovider", "test_suite.py")
+    assert result.ret == pytest.ExitCode.INTERRUPTED  # a collection error, one line of it
+    result.stdout.fnmatch_lines(["*suite file *no_such_suite.toml does not exist: check the "
+                                 "path*"])
+    assert "Traceback" not in result.stdout.str()
