@@ -28,34 +28,11 @@ def user_project(pytester, monkeypatch, crosscheck_tree):
     return pytester
 
 
-def test_one_line_collects_every_model_folder_as_a_test(user_project):
-    result = user_project.runpytest_subprocess("-v", "-p", "no:cacheprovider")
-    result.assert_outcomes(passed=3)
-    result.stdout.fnmatch_lines([
-        "*test_my_fmu.py::test_my_fmu[[]openmodelica/cs/add[]] PASSED*",
-        "*test_my_fmu.py::test_my_fmu[[]openmodelica/me/MassSpringSubSystem2[]] PASSED*",
-        "*test_my_fmu.py::test_my_fmu[[]pythonfmu/cs/Lag[]] PASSED*",
-    ])
-
-
-def test_a_failing_case_fails_with_the_comparator_s_table(user_project):
+def test_one_line_collects_every_model_folder_and_a_failure_shows_the_table(user_project):
     ref = user_project.path / "crosscheck/openmodelica/cs/add/add_ref.csv"
     lines = ref.read_text().splitlines()
     lines[31] = "0.3,3.5"  # y at t = 0.3 s was 3 (its range, and so its tolerance, grows)
     ref.write_text("\n".join(lines) + "\n")
-    result = user_project.runpytest_subprocess("-p", "no:cacheprovider")
-    result.assert_outcomes(passed=2, failed=1)
-    result.stdout.fnmatch_lines([
-        "*openmodelica/cs/add: y: fails first at t = 0.3 s; worst error 0.5 > 4.5e-06*",
-        "case*signal*worst error*tolerance*at t [[]s[]]*result",
-        "openmodelica/cs/add*y*0.5*4.5e-06*0.3*FAIL from t = 0.3 s",
-        "0 of 1 cases pass; failing: openmodelica/cs/add",
-    ])
-    assert "Traceback" not in result.stdout.str()
-    assert "pytest_cases.py" not in result.stdout.str()  # no frames of the helper: the table
-
-
-def test_a_suite_and_a_bad_path_from_the_helper(user_project):
     user_project.makepyfile(test_suite="""\
         import pytest
         from cosim.regress.pytest_cases import assert_passes, cases
@@ -64,8 +41,22 @@ def test_a_suite_and_a_bad_path_from_the_helper(user_project):
         def test_mine(case):
             assert_passes(case)
     """)
-    result = user_project.runpytest_subprocess("-p", "no:cacheprovider", "test_suite.py")
-    assert result.ret == pytest.ExitCode.INTERRUPTED  # a collection error, one line of it
+    result = user_project.runpytest_subprocess("-v", "-p", "no:cacheprovider",
+                                               "--continue-on-collection-errors")
+    result.assert_outcomes(passed=2, failed=1, errors=1)
+    result.stdout.fnmatch_lines([
+        "*test_my_fmu.py::test_my_fmu[[]openmodelica/cs/add[]] FAILED*",
+        "*test_my_fmu.py::test_my_fmu[[]openmodelica/me/MassSpringSubSystem2[]] PASSED*",
+        "*test_my_fmu.py::test_my_fmu[[]pythonfmu/cs/Lag[]] PASSED*",
+    ])
+    result.stdout.fnmatch_lines([
+        "*openmodelica/cs/add: y: fails first at t = 0.3 s; worst error 0.5 > 4.5e-06*",
+        "case*signal*worst error*tolerance*at t [[]s[]]*result",
+        "openmodelica/cs/add*y*0.5*4.5e-06*0.3*FAIL from t = 0.3 s",
+        "0 of 1 cases pass; failing: openmodelica/cs/add",
+    ])
+    # a suite that is not there: a collection error of one line
     result.stdout.fnmatch_lines(["*suite file *no_such_suite.toml does not exist: check the "
                                  "path*"])
     assert "Traceback" not in result.stdout.str()
+    assert "pytest_cases.py" not in result.stdout.str()  # no frames of the helper: the table

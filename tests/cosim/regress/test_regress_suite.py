@@ -59,6 +59,17 @@ observer_gain = 20.0
 """
 
 
+def regress(*argv: str) -> int:
+    """`maglev-cosim regress` in this process, through its own parser."""
+    import argparse
+
+    from cosim.regress.cli import add_parser, command
+
+    parser = argparse.ArgumentParser(prog="maglev-cosim")
+    add_parser(parser.add_subparsers(dest="command"))
+    return command(parser.parse_args(["regress", *argv]))
+
+
 def regress_cli(*argv, cwd=WORKTREE):
     env = {**os.environ, "PYTHONPATH": str(WORKTREE)}
     return subprocess.run([sys.executable, "-m", "cosim", "regress", *argv], capture_output=True,
@@ -92,7 +103,7 @@ def test_a_suite_reads_into_cases_with_the_stated_defaults(project):
     assert cs.where("start_values") == f"{project / 'suite.toml'}, line 12"
 
 
-def test_update_then_check_a_user_suite_from_the_cli(project):
+def test_update_then_check_a_user_suite_from_the_cli(project, capsys):
     p = regress_cli("--suite", "suite.toml", "--update", cwd=project)
     assert p.returncode == 0, p.stderr
     for line in ("mass-damper-cs: new (1001 rows)", "mass-damper-me: new (101 rows)",
@@ -107,9 +118,9 @@ def test_update_then_check_a_user_suite_from_the_cli(project):
     assert "`maglev-cosim regress --suite suite.toml --update --case mass-damper-me`" in readme
     assert "a millionth of the signal's range" in readme
     assert "| `y` | 1 | 9.23e-07 | 0 | default |" in readme  # 1e-6 × the stored range of y
-    p = regress_cli("--suite", "suite.toml", cwd=project)
-    assert p.returncode == 0, p.stdout + p.stderr
-    assert p.stdout.strip().endswith("4 of 4 cases pass") and "note:" not in p.stdout
+    assert regress("--suite", str(project / "suite.toml")) == 0
+    out = capsys.readouterr().out
+    assert out.strip().endswith("4 of 4 cases pass") and "note:" not in out
 
 
 def test_start_values_reach_the_fmu_as_fmpy_sets_them(project):
@@ -240,7 +251,7 @@ def test_a_broken_suite_is_one_line_from_the_cli(tmp_path):
     assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
     (line,) = p.stderr.strip().splitlines()
     assert f"{path}, line 8: scenario must be one of track, load, random, none" in line
-    p = regress_cli("--suite", str(tmp_path / "none.toml"))
-    assert p.returncode == 2 and "suite file" in p.stderr and "does not exist" in p.stderr
-    p = regress_cli("--suite", str(path), "--crosscheck", str(tmp_path))
-    assert p.returncode == 2 and "not allowed with argument" in p.stderr
+    with pytest.raises(ConfigError, match=r"suite file .*none\.toml does not exist"):
+        regress("--suite", str(tmp_path / "none.toml"))
+    with pytest.raises(SystemExit):  # argparse: --suite and --crosscheck exclude each other
+        regress("--suite", str(path), "--crosscheck", str(tmp_path))
