@@ -44,6 +44,29 @@ def own_map():
     return own_plant_interface(PAPER)
 
 
+def grid_problem(start_s: float, stop_s: float, step_s: float, names=("start_s", "stop_s",
+                                                                     "step_s")) -> str:
+    """Why t0 + k·h cannot reach the stop time ("" when it does), in the words of the file
+    the three came from (a suite's keys, or a `_ref.opt`'s names)."""
+    from cosim.master import MAX_STEPS
+
+    start, stop, step = names
+    if not stop_s > start_s:
+        return f"{stop} ({stop_s:g} s) must be after {start} ({start_s:g} s)"
+    if not 0 < step_s < 1e300:
+        return f"{step} must be a positive number of seconds, got {step_s:g}"
+    steps = (stop_s - start_s) / step_s
+    if not steps <= MAX_STEPS:
+        return (f"{steps:.3g} steps of {step_s:g} s from {start_s:g} to {stop_s:g} s is more "
+                f"than {MAX_STEPS:.0e}: use a larger {step}")
+    n = round(steps)
+    if n < 1 or abs(start_s + n * step_s - stop_s) > 1e-9 * max(1.0, abs(stop_s)):
+        return (f"{stop} − {start} = {stop_s - start_s:g} s is not a whole number of steps of "
+                f"{step_s:g} s: use {stop} = {start_s + max(n, 1) * step_s:g}, or another "
+                f"{step}")
+    return ""
+
+
 @dataclass(frozen=True)
 class Where:
     """Where each setting of a case was written: "suite.toml, line 12" by key."""

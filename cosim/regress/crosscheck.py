@@ -24,7 +24,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from cosim.errors import ConfigError
-from cosim.regress.cases import FmuCase, Where
+from cosim.regress.cases import FmuCase, Where, grid_problem
 from cosim.regress.reference import BadReference, paths, read_opt
 
 INTERFACE_FOLDERS = ("cs", "me")
@@ -52,7 +52,8 @@ def _interface(folder: Path, root: Path, fmu: Path) -> str:
     if len(has) != 1:
         raise ConfigError(f"{folder}: {fmu.name} has {' and '.join(has) or 'no'} interfaces "
                           "and its folder does not say which to run: put the model folder "
-                          "under a folder named cs or me, as the cross-check layout does")
+                          "under a folder named cs or me, as the cross-check layout does, and "
+                          "give --crosscheck a folder above that one")
     return has[0]
 
 
@@ -78,12 +79,13 @@ def crosscheck_case(folder: Path, root: Path) -> FmuCase:
                                f"{options['OutputIntervalLength']:g} s is not a whole number "
                                f"of steps (StepSize {step:g} s)")
         keep_every = round(ratio)
-    from cosim.master import grid_size
-
-    try:
-        grid_size(options["StartTime"], options["StopTime"], step)
-    except ConfigError as e:
-        raise BadReference(f"{files['opt']}: {e}") from None
+    problem = grid_problem(options["StartTime"], options["StopTime"], step,
+                           ("StartTime", "StopTime", "StepSize"))
+    if problem:
+        raise BadReference(f"{files['opt']}: {problem}")
+    if not 0 < options["RelTol"] < 1:
+        raise BadReference(f"{files['opt']}: RelTol {options['RelTol']:g} must be between 0 "
+                           "and 1 (the solver's relative tolerance)")
     label = folder.relative_to(root).as_posix() if folder != root else model
     return FmuCase(
         model, fmu=fmu, interface=_interface(folder, root, fmu), start_s=options["StartTime"],

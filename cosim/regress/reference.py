@@ -135,10 +135,16 @@ def read_csv(path: Path, repeated_times: bool = False) -> np.ndarray:
                 raise BadReference(f'{path}:{number}: column "{name}": {cell.strip()!r} is not '
                                    "a number") from None
             if not math.isfinite(value):
-                raise BadReference(f'{path}:{number}: column "{name}" is {cell.strip()}; a '
-                                   "reference holds finite numbers only")
+                what = "an input table" if repeated_times else "a reference"
+                raise BadReference(f'{path}:{number}: column "{name}" is {cell.strip()}; '
+                                   f"{what} holds finite numbers only")
             row.append(value)
-        if rows and not (row[0] > rows[-1][0] or repeated_times and row[0] == rows[-1][0]):
+        if rows and not repeated_times and row[0] == rows[-1][0]:
+            raise BadReference(f"{path}:{number}: time {row[0]:g} s repeats the line before "
+                               "(an event's two rows?); a reference keeps one row per time, "
+                               "the values reached at t before anything changes there: "
+                               "delete one of them")
+        if rows and row[0] < rows[-1][0]:
             raise BadReference(f"{path}:{number}: time {row[0]:g} s does not increase (the "
                                f"line before has {rows[-1][0]:g} s)")
         rows.append(row)

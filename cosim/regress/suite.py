@@ -56,8 +56,10 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from cosim.errors import ConfigError
-from cosim.regress.cases import Case, ClosedLoopCase, FmuCase, Where
+from cosim.regress.cases import Case, ClosedLoopCase, FmuCase, Where, grid_problem
 from cosim.regress.compare import Tolerance
 from cosim.regress.inputs import RULES
 from cosim.regress.tolerances import CLOSED_LOOP, OPEN_LOOP
@@ -293,24 +295,26 @@ def _case_tolerances(s: _Spec, named: dict, kind: str) -> dict[str, Tolerance]:
             raise s.error("tolerances", f"no tolerance set {value!r}; the sets are: "
                           f"{', '.join(named)} (define one as [tolerances.{value}])")
         return dict(named[value])
-    return _tolerance_set(value, s.lines, ("case", s.name, "tolerances"))
+    own = _tolerance_set(value, s.lines, ("case", s.name, "tolerances"))
+    if kind == "closed-loop":  # a typo would leave the signal at its default silently
+        from cosim.master import COLUMNS
+
+        _known_signals(s, own, COLUMNS[1:], "the master's columns")
+    return own
+
+
+def _known_signals(s: _Spec, tolerances: dict, names, what: str) -> None:
+    for signal in tolerances:
+        if signal not in names:
+            raise ConfigError(f"{s.lines('case', s.name, 'tolerances', signal)}: no signal "
+                              f"{signal!r} to give a tolerance; {what} are: {', '.join(names)}")
 
 
 def _grid(s: _Spec, start: float, stop: float, step: float) -> None:
     """The run must end on a communication point (the master's grid t0 + k·h)."""
-    from cosim.master import MAX_STEPS
-
-    if not stop > start:
-        raise s.error("stop_s", f"stop_s ({stop:g} s) must be after start_s ({start:g} s)")
-    steps = (stop - start) / step
-    if not steps <= MAX_STEPS:
-        raise s.error("step_s", f"{steps:.3g} steps of {step:g} s from {start:g} to {stop:g} "
-                      f"s is more than {MAX_STEPS:.0e}: use a larger step_s")
-    n = round(steps)
-    if n < 1 or abs(start + n * step - stop) > 1e-9 * max(1.0, abs(stop)):
-        raise s.error("step_s", f"stop_s − start_s = {stop - start:g} s is not a whole number "
-                      f"of steps of {step:g} s: use stop_s = {start + max(n, 1) * step:g}, or "
-                      "another step_s")
+    problem = grid_problem(start, stop, step)
+    if problem:
+        raise s.error("stop_s" if problem.startswith("stop_s (") else "step_s", problem)
 
 
 def _keep_every(s: _Spec, step: float, default_s: float | None) -> int:
@@ -423,6 +427,11 @@ def _fmu(s: _Spec, fmu: Path | None, version: int | None,
     start_values = s.table("start_values", values="any")
     if md is not None:
         names = {v.name for v in md.modelVariables}
+        if isinstance(s.spec.get("tolerances"), dict):
+            signals = [c for v in md.modelVariables
+                       for c in ([v.name] if not v.shape else [
+                           f"{v.name}[{i}]" for i in range(1, int(np.prod(v.shape)) + 1)])]
+            _known_signals(s, tolerances, signals, f"the variables of {fmu.name}")
         for name in [*(outputs or []), *start_values]:
             if name not in names:
                 key = "outputs" if name in (outputs or []) else "start_values"

@@ -16,6 +16,7 @@ from cosim.errors import ConfigError
 from cosim.regress.compare import compare_strict
 from cosim.regress.crosscheck import crosscheck_case, find_cases
 from cosim.regress.reference import BadReference, read_csv
+from cosim.regress.report import write_markdown
 from cosim.regress.runner import check_case
 from tests.crosscheck.fetch import HERE as CROSSCHECK_DIR
 from tests.crosscheck.fetch import fmpy_reference
@@ -111,6 +112,10 @@ def test_a_changed_input_fails_from_the_step_it_changes(crosscheck_tree, tmp_pat
     (y,) = check.comparison.failures
     # 1 % more force from t = 0.1 s: the position moves one explicit-Euler step later
     assert y.signal == "y" and 0.1 < y.first_fail_s <= 0.11 and y.ratio > 100
+    report = tmp_path / "report.md"
+    written = write_markdown([check], report)  # a folder's path names its plot, flattened
+    assert written == [report, tmp_path / "report_plots" / "openmodelica_cs_Mass_Damper_y.png"]
+    assert "| openmodelica/cs/Mass_Damper | y |" in report.read_text()
 
 
 def test_loose_mode_passes_the_same_folder(crosscheck_tree):
@@ -169,11 +174,28 @@ def test_mistakes_in_a_tree_name_the_folder_or_file(crosscheck_tree, tmp_path):
     with pytest.raises(ConfigError, match="unknown regression case 'x'; the model folders "
                                           "are: cs/Mass_Damper"):
         find_cases(tmp_path, "x")
-    (folder / "Mass_Damper_ref.opt").write_text(
-        "StartTime, 0.0\nStopTime, 1.0\nStepSize, 0.0\nRelTol, 1e-06\n")
-    with pytest.raises(BadReference, match=r"_ref\.opt: StepSize is 0 \(a variable-step "
-                                           "solver\\); a run here needs the communication step"):
-        find_cases(tmp_path, update=True)
+    opt = folder / "Mass_Damper_ref.opt"
+    for options, message in [
+            ("1.0\nStepSize, 0.0\nRelTol, 1e-06", r"StepSize is 0 \(a variable-step solver\); a "
+                                                "run here needs the communication step"),
+            ("1.0\nStepSize, 0.3\nRelTol, 1e-06", r"StopTime − StartTime = 1 s is not a whole "
+                                                "number of steps of 0.3 s: use StopTime = 0.9"),
+            ("1.0\nStepSize, 0.1\nRelTol, 0", "RelTol 0 must be between 0 and 1")]:
+        opt.write_text(f"StartTime, 0.0\nStopTime, {options}\n")
+        with pytest.raises(BadReference, match=rf"_ref\.opt: {message}"):
+            find_cases(tmp_path, update=True)
+
+
+def test_a_reference_with_an_event_s_two_rows_names_the_line(crosscheck_tree, tmp_path):
+    folder = copy_folder(crosscheck_tree, "openmodelica/me/add", tmp_path)
+    ref = folder / "add_ref.csv"
+    lines = ref.read_text().splitlines()
+    lines.insert(27, lines[26].split(",")[0] + ",3.0")  # t = 0.25 s twice, as FMPy records
+    ref.write_text("\n".join(lines) + "\n")
+    with pytest.raises(BadReference, match=r"add_ref\.csv:28: time 0\.25 s repeats the line "
+                                           r"before \(an event's two rows\?\); a reference keeps "
+                                           "one row per time"):
+        check_case(crosscheck_case(folder, tmp_path), tmp_path)
 
 
 def test_a_reference_row_between_communication_points_fails_strict(crosscheck_tree, tmp_path):

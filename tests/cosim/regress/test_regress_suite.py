@@ -195,6 +195,8 @@ LOOP = '[case.a]\nkind = "closed-loop"\ncontroller = "dobc"\nscenario = "track"\
     (LOOP + "[case.a.scenario_options]\nspeed_m_s = 'fast'\n", 6,
      "scenario_options.speed_m_s must be a number, got 'fast'"),
     (LOOP + "voltage_limit = 1\n", 5, "voltage_limit must be true or false"),
+    (LOOP + "[case.a.tolerances]\ngap = 1e-7\ngapp = 1e-7\n", 7,
+     "no signal 'gapp' to give a tolerance; the master's columns are: gap, current"),
     ('[case."a b"]\nkind = "fmu"\n', 1, "case name 'a b' is also its folder's and files' name"),
     ("[tolerances.closed-loop]\ngap = 1e-7\n" + LOOP, 1, "has the name of a built-in set"),
     ("[tolerances.t]\ngap = { atol = 0 }\n" + LOOP, 2, "the tolerance of 'gap' is zero"),
@@ -226,6 +228,8 @@ def fmu_case(fmu: str, **keys) -> str:
     ({"step_s": 0.01, "start_values": "{ k = 1.0 }"}, 5, "'k' is not a variable of add.fmu"),
     ({"interface": '"me"', "fmi_version": 3}, 5, "fmi_version = 3, but add.fmu is FMI 2.0"),
     ({}, 1, "case 'x' needs step_s (add.fmu declares no DefaultExperiment value for it)"),
+    ({"step_s": 0.01, "tolerances": "{ yy = 1e-9 }"}, 5,
+     "no signal 'yy' to give a tolerance; the variables of add.fmu are: "),
 ])
 def test_a_mistake_about_the_fmu_names_its_line(tmp_path, third_party_fmus, keys, line, message):
     shutil.copyfile(third_party_fmus["add"], tmp_path / "add.fmu")
