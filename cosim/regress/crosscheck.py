@@ -31,8 +31,10 @@ INTERFACE_FOLDERS = ("cs", "me")
 
 
 def model_folders(root: Path) -> list[Path]:
-    """Every folder under root (root included) that holds `<its name>.fmu`, sorted."""
+    """Every folder under root (root included) that holds `<its name>.fmu` or
+    `<its name>_ref.opt` (a folder whose FMU is missing is reported, not skipped), sorted."""
     found = [p.parent for p in root.rglob("*.fmu") if p.stem == p.parent.name]
+    found += [p.parent for p in root.rglob("*_ref.opt") if p.name == f"{p.parent.name}_ref.opt"]
     return sorted(set(found))
 
 
@@ -62,6 +64,9 @@ def crosscheck_case(folder: Path, root: Path) -> FmuCase:
     model = folder.name
     files = paths(folder, model)
     fmu = folder / f"{model}.fmu"
+    if not fmu.is_file():
+        raise BadReference(f"{fmu}: file not found; the model folder {folder} has the other "
+                           "files of a cross-check case: put its FMU there")
     if not files["opt"].exists():
         raise BadReference(f"{files['opt']}: file not found; a model folder states its "
                            "options there (StartTime, StopTime, StepSize, RelTol, one "

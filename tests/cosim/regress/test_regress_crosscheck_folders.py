@@ -174,6 +174,12 @@ def test_mistakes_in_a_tree_name_the_folder_or_file(crosscheck_tree, tmp_path):
     with pytest.raises(ConfigError, match="unknown regression case 'x'; the model folders "
                                           "are: cs/Mass_Damper"):
         find_cases(tmp_path, "x")
+    fmu = shutil.move(folder / "Mass_Damper.fmu", tmp_path / "elsewhere.fmu")
+    with pytest.raises(BadReference, match=r"Mass_Damper\.fmu: file not found; the model "
+                                           "folder .* has the other files of a cross-check "
+                                           "case: put its FMU there"):
+        find_cases(tmp_path, update=True)  # a folder without its FMU is not skipped
+    shutil.move(fmu, folder / "Mass_Damper.fmu")
     opt = folder / "Mass_Damper_ref.opt"
     for options, message in [
             ("1.0\nStepSize, 0.0\nRelTol, 1e-06", r"StepSize is 0 \(a variable-step solver\); a "
