@@ -145,9 +145,10 @@ class ClosedLoopCase(_Case):
     def fmu_path(self) -> Path:
         return (self.plant or own_fmu(self.fmi_version))()
 
-    def describe(self) -> str:
-        options = ", ".join(f"{k} = {v}" for k, v in self.run_options.items()) or (
-            "default options")
+    def describe(self, driven: bool = False) -> str:
+        """What the case runs (`driven` is for FmuCase's signature: the scenario drives it)."""
+        options = ", ".join(f"{k} = {v}" if isinstance(v, int | float | bool | dict) else k
+                            for k, v in self.run_options.items()) or "default options"
         return (f"controller `{self.controller}` on scenario `{self.scenario}` ({options}), "
                 f"{self.interface.upper()}, through `cosim.run.run_on`")
 
@@ -230,27 +231,25 @@ class FmuCase(_Case):
             interval = max(1, round(spacing / self.step_s)) * self.step_s
         return Span(self.start_s, self.stop_s, interval)
 
-    def describe(self) -> str:
+    def describe(self, driven: bool = True) -> str:
+        """What the case runs; `driven`: from an input table (else the inputs keep their
+        start values)."""
         what = "the plant alone" if self.fmu is None else f"`{self.fmu_path().name}`"
         if self.input_rule == "hold":
             rule = "each row held over the next step"
         else:
             rule = ("its value at the start of each step held over the step: rows "
                     "interpolated linearly, a repeated time a jump")
-        driven = (f"driven from `{self.name}_in.csv` ({rule})" if self.inputs is not None
+        driven = (f"driven from `{self.name}_in.csv` ({rule})" if driven
                   else "without inputs")
         return f"{what}, {self.interface.upper()}, {driven} through `cosim.regress.replay`"
 
     def model_description(self):
         from fmpy import read_model_description
 
-        from cosim.errors import PlantError
-
         try:
             return read_model_description(str(self.fmu_path()))
         except Exception as e:  # FMPy raises bare Exceptions for a broken archive
-            if isinstance(e, PlantError):
-                raise
             raise self.where.error("fmu", f"cannot read the model description of "
                                    f"{self.fmu_path()}: {e}") from e
 
@@ -277,17 +276,16 @@ class FmuCase(_Case):
         table = None
         if inputs is not None:
             table = input_table(inputs, md, self.input_rule, source)
-        wanted = columns
         names = list(self.outputs) if self.outputs is not None else output_variables(md)
-        if wanted is not None:
-            names = _variables_of(wanted, md, self.where("outputs"))
+        if columns is not None:
+            names = _variables_of(columns, md, self.where("outputs"))
         recorded = recorded_variables(md, names, self.where("outputs"))
         grid = time_grid(self.start_s, self.stop_s, self.step_s)
         with FmuRun(self.fmu_path(), self.interface, self.rtol,
                     instance_name=self.name) as run:
             data, message = run.run(grid, table, recorded, dict(self.start_values))
-        if wanted is not None:  # the reference's columns only, in its order
-            kept = ["time", *(c for c in wanted if c in data.dtype.names)]
+        if columns is not None:  # the reference's columns only, in its order
+            kept = ["time", *(c for c in columns if c in data.dtype.names)]
             data = as_table(kept, np.column_stack([data[c] for c in kept]))
         return Outcome(data, message)
 

@@ -172,7 +172,7 @@ def update_case(case: Case, reference_dir: Path = DEFAULT_REFERENCE_DIR) -> Case
     if isinstance(case, FmuCase) and case.crosscheck:
         files = [write_series(folder, case.name, data)]
     else:
-        text = readme(case, data, _note(case, inputs))
+        text = readme(case, data, inputs.table is not None, _note(case, inputs))
         files = write_reference(folder, case.name, data, case.options, text, inputs.copy,
                                 keep_inputs=inputs.keep)
     if old is None and not had_reference:
@@ -208,9 +208,9 @@ def _command(case: Case) -> str:
     return f"maglev-cosim regress{suite} --update --case {case.name}"
 
 
-def readme(case: Case, data: np.ndarray, note: str = "") -> str:
-    """The case folder's ReadMe.md: how the reference `data` was produced and how it is
-    compared."""
+def readme(case: Case, data: np.ndarray, driven: bool = False, note: str = "") -> str:
+    """The case folder's ReadMe.md: how the reference `data` was produced (`driven`: from an
+    input table) and how it is compared."""
     import fmpy
 
     units = case.units()
@@ -221,7 +221,7 @@ def readme(case: Case, data: np.ndarray, note: str = "") -> str:
                 "at the start of each step is held over the step")
         inputs = (f"- `{case.name}_in.csv`: the inputs (FMU variable names and units), "
                   + ("one row per communication point, " if case.input_rule == "hold" else "")
-                  + f"{rule}\n" if case.inputs is not None else "")
+                  + f"{rule}\n" if driven else "")
         if note:
             inputs += f"- note: {note}\n"
     else:
@@ -230,11 +230,12 @@ def readme(case: Case, data: np.ndarray, note: str = "") -> str:
               f"every {case.keep_every}th communication point "
               f"({case.keep_every * case.step_s:g} s) and the last")
     version = case.fmi_version or case.model_description().fmiVersion.split(".")[0]
+    what = "FMU" if isinstance(case, FmuCase) and case.fmu is not None else "plant"
     head = f"""# {case.name}
 
-Regression reference of maglev-cosim: {case.describe()}.
+Regression reference of maglev-cosim: {case.describe(driven)}.
 
-- plant: `{case.fmu_path().name}` (FMI {version}), {case.interface.upper()}
+- {what}: `{case.fmu_path().name}` (FMI {version}), {case.interface.upper()}
 - step {case.step_s:g} s, stop {case.stop_s:g} s, solver rtol {case.rtol:g}: `{case.name}_ref.opt`
 - stored: {stored}, {rows} rows of `{case.name}_ref.csv` (time first, units below)
 - produced by `{_command(case)}`, with FMPy \
