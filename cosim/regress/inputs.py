@@ -62,6 +62,8 @@ class InputTable:
 
     def _value(self, j: int, t: float, after_event: bool) -> float:
         times, column = self.data["time"], self.data[self.names[j]]
+        if len(times) == 1:  # one row: its values throughout (FMPy returns the table itself)
+            return float(column[0])
         linear = self.rule == "linear" and self.continuous[j]
         if linear and after_event:
             values, _ = Input.interpolate(time=t, t=times, table=column[np.newaxis, :],

@@ -32,6 +32,13 @@ def test_linear_rows_interpolate_and_a_repeated_time_is_a_jump():
     assert t.at(0.0) == [0.0] and t.at(5.0) == [20.0]  # first and last rows held outside
 
 
+def test_a_table_of_one_row_holds_it_throughout():
+    for rule in ("linear", "hold"):  # FMPy's interpolation returns a one-row table whole
+        one = inputs(table((0.0, 3.0)), rule)
+        assert one.at(0.0) == one.at(0.7) == [3.0]
+        assert one.held_differently(time_grid(0.0, 1.0, 0.5), "me") == ""
+
+
 def test_hold_keeps_each_row_until_the_next_and_discrete_inputs_always_do():
     data = table((0.0, 0.0), (1.0, 10.0), (2.0, 20.0))
     assert inputs(data, "hold").at(1.5) == [10.0]
