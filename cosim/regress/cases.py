@@ -283,7 +283,8 @@ class FmuCase(_Case):
         grid = time_grid(self.start_s, self.stop_s, self.step_s)
         with FmuRun(self.fmu_path(), self.interface, self.rtol,
                     instance_name=self.name) as run:
-            data, message = run.run(grid, table, recorded, dict(self.start_values))
+            data, message = run.run(grid, table, recorded, dict(self.start_values),
+                                    self.where("start_values"))
         if columns is not None:  # the reference's columns only, in its order
             kept = ["time", *(c for c in columns if c in data.dtype.names)]
             data = as_table(kept, np.column_stack([data[c] for c in kept]))

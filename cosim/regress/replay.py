@@ -131,9 +131,11 @@ class FmuRun:
     # -- the run ----------------------------------------------------------------------------
 
     def run(self, grid: np.ndarray, inputs: InputTable | None, recorded: list[Recorded],
-            start_values: dict[str, float]) -> tuple[np.ndarray, str]:
+            start_values: dict[str, float], start_values_source: str = "") -> tuple[
+                np.ndarray, str]:
         """Run over the grid: (time and recorded columns at every point reached, why it
-        stopped early — "" when it completed). A failure ends the table where it happened."""
+        stopped early — "" when it completed). A failure ends the table where it happened.
+        start_values_source names where the start values were written, for their errors."""
         md = self.model_description
         if self.kind == "me" and md.numberOfEventIndicators:
             raise PlantError(
@@ -159,7 +161,8 @@ class FmuRun:
         rows[:, 0] = grid
         reached, message = 0, ""
         try:
-            self._start(float(grid[0]), float(grid[-1]), setters, u[0], start_values)
+            self._start(float(grid[0]), float(grid[-1]), setters, u[0], start_values,
+                        start_values_source or self.path.name)
             rows[0, 1:] = self._record(recorded)
             reached = 1
             for k in range(len(grid) - 1):
@@ -179,7 +182,8 @@ class FmuRun:
             message = str(e)
         return as_table(["time", *columns], rows[:reached]), message
 
-    def _start(self, start_s: float, stop_s: float, setters, u0, start_values) -> None:
+    def _start(self, start_s: float, stop_s: float, setters, u0, start_values,
+               source: str) -> None:
         from fmpy.simulation import settable_in_initialization_mode, settable_in_instantiated
 
         fmu = self.fmu
@@ -188,29 +192,31 @@ class FmuRun:
         with self._fmi_errors("initialisation"):
             if self.is_fmi2:
                 fmu.setupExperiment(tolerance=tolerance, startTime=start_s, stopTime=stop_s)
-            rest = self._apply_start_values(start_values, settable_in_instantiated)
+            rest = self._apply_start_values(start_values, settable_in_instantiated, source)
             if self.is_fmi2:
                 fmu.enterInitializationMode()
             else:
                 fmu.enterInitializationMode(tolerance=tolerance, startTime=start_s,
                                             stopTime=stop_s)
-            rest = self._apply_start_values(rest, settable_in_initialization_mode)
+            rest = self._apply_start_values(rest, settable_in_initialization_mode, source)
             self._set(setters, u0)
             fmu.exitInitializationMode()
             if self.kind == "me":
                 self._enter_continuous_time()
         if rest:
-            raise ConfigError(f"{', '.join(map(repr, rest))}: no start value can be set for "
-                              f"{'this variable' if len(rest) == 1 else 'these variables'} of "
-                              f"{self.path.name} (a constant, or not a variable of it)")
+            which = "this variable" if len(rest) == 1 else "these variables"
+            raise ConfigError(f"{source}: {', '.join(map(repr, rest))}: no start value can be "
+                              f"set for {which} of {self.path.name} (a constant, or not a "
+                              "variable of it)")
 
-    def _apply_start_values(self, values: dict[str, float], settable) -> dict[str, float]:
+    def _apply_start_values(self, values: dict[str, float], settable,
+                            source: str) -> dict[str, float]:
         try:
             return apply_start_values(self.fmu, self.model_description, values, settable)
         except FMICallException:
             raise
         except Exception as e:  # FMPy raises bare Exceptions for a value it cannot convert
-            raise ConfigError(f"{self.path.name}: {e}") from e
+            raise ConfigError(f"{source}: a start value of {self.path.name}: {e}") from e
 
     def _set(self, setters, values) -> None:
         for (set_, v), value in zip(setters, values, strict=True):

@@ -438,6 +438,14 @@ def _fmu(s: _Spec, fmu: Path | None, version: int | None,
                 place = s.where(key) if key == "outputs" else s.lines(
                     "case", s.name, key, name)
                 raise ConfigError(f"{place}: {name!r} is not a variable of {fmu.name}")
+        types = {v.name: v.type for v in md.modelVariables}
+        for name, value in start_values.items():
+            wanted = {"String": str, "Boolean": bool}.get(types[name])
+            ok = isinstance(value, wanted) if wanted else _is_number(value)
+            if not ok:
+                raise ConfigError(f"{s.lines('case', s.name, 'start_values', name)}: "
+                                  f"start_values.{name} = {value!r}, but {name} is a "
+                                  f"{types[name]} variable")
     return FmuCase(
         s.name, fmu=fmu, interface=interface, fmi_version=version, inputs=s.file("inputs"),
         input_rule=s.string("input_rule", RULES, "linear"),

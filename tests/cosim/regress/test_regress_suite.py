@@ -228,6 +228,8 @@ def fmu_case(fmu: str, **keys) -> str:
     ({"step_s": 0.01, "start_values": "{ k = 1.0 }"}, 5, "'k' is not a variable of add.fmu"),
     ({"interface": '"me"', "fmi_version": 3}, 5, "fmi_version = 3, but add.fmu is FMI 2.0"),
     ({}, 1, "case 'x' needs step_s (add.fmu declares no DefaultExperiment value for it)"),
+    ({"step_s": 0.01, "start_values": '{ "add.k1" = "two" }'}, 5,
+     "start_values.add.k1 = 'two', but add.k1 is a Real variable"),
     ({"step_s": 0.01, "tolerances": "{ yy = 1e-9 }"}, 5,
      "no signal 'yy' to give a tolerance; the variables of add.fmu are: "),
 ])
@@ -235,8 +237,10 @@ def test_a_mistake_about_the_fmu_names_its_line(tmp_path, third_party_fmus, keys
     shutil.copyfile(third_party_fmus["add"], tmp_path / "add.fmu")
     path = tmp_path / "suite.toml"
     path.write_text(fmu_case("add.fmu", **keys))
-    with pytest.raises(ConfigError, match=f"^{path}, line {line}: .*{message.split('(')[0]}"):
+    with pytest.raises(ConfigError) as info:
         load_suite(path)
+    assert str(info.value).startswith(f"{path}, line {line}: "), str(info.value)
+    assert message in str(info.value)
 
 
 def test_an_fmu_without_the_interface_asked_names_the_line(tmp_path, third_party_fmus):
@@ -259,3 +263,14 @@ def test_a_broken_suite_is_one_line_from_the_cli(tmp_path):
         regress("--suite", str(tmp_path / "none.toml"))
     with pytest.raises(SystemExit):  # argparse: --suite and --crosscheck exclude each other
         regress("--suite", str(path), "--crosscheck", str(tmp_path))
+
+
+def test_a_start_value_the_fmu_cannot_take_names_its_line(tmp_path, third_party_fmus):
+    shutil.copyfile(third_party_fmus["FMU3Model"], tmp_path / "m.fmu")
+    path = tmp_path / "suite.toml"
+    path.write_text(fmu_case("m.fmu", step_s=0.1, stop_s=1.0,
+                             start_values="{ independent = 1.0 }"))
+    case = load_suite(path).cases["x"]  # a variable of the FMU: found only when it is set
+    with pytest.raises(ConfigError, match=rf"^{path}, line 6: 'independent': no start value "
+                                          "can be set for this variable of m.fmu"):
+        update_case(case, tmp_path / "references")
