@@ -141,6 +141,9 @@ def check_case(case: Case, reference_dir: Path = DEFAULT_REFERENCE_DIR,
         problems.append(f"the run failed: {outcome.message.splitlines()[0]}")
     tolerances = case.tolerances_for(ref.data)
     comparison = compare(outcome.data, ref.data, tolerances, case.span(ref.data), mode)
+    if not comparison.signals:  # a check of nothing would pass
+        problems.append(f"nothing to compare: {paths(folder, case.name)['ref'].name} has no "
+                        "column but time")
     notes = [n for n in [_note(case, inputs)] if n]
     return CaseCheck(case, comparison, outcome.data, ref, problems, tolerances, notes)
 

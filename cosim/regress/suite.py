@@ -425,6 +425,10 @@ def _fmu(s: _Spec, fmu: Path | None, version: int | None,
     if outputs is not None and len(set(outputs)) != len(outputs):
         raise s.error("outputs", "outputs names a variable twice")
     start_values = s.table("start_values", values="any")
+    if md is not None and outputs is None and not any(
+            v.causality == "output" for v in md.modelVariables):
+        raise s.error(None, f"{fmu.name} has no outputs: name the variables to compare, e.g. "
+                      "outputs = [\"x\"]")
     if md is not None:
         names = {v.name for v in md.modelVariables}
         if isinstance(s.spec.get("tolerances"), dict):

@@ -214,3 +214,12 @@ def test_a_reference_row_between_communication_points_fails_strict(crosscheck_tr
     assert not check.passed
     assert "the result has no sample at t = 0.053 s" in check.comparison.grid_problem
     assert np.array_equal(ref["y"], shifted["y"])
+
+
+def test_a_reference_of_time_alone_fails_rather_than_pass_on_nothing(crosscheck_tree, tmp_path):
+    folder = copy_folder(crosscheck_tree, "openmodelica/cs/ramp", tmp_path)
+    ref = folder / "ramp_ref.csv"
+    ref.write_text("\n".join(line.split(",")[0] for line in ref.read_text().splitlines()) + "\n")
+    check = check_case(crosscheck_case(folder, tmp_path), tmp_path)
+    assert not check.passed
+    assert "nothing to compare: ramp_ref.csv has no column but time" in check.summary()

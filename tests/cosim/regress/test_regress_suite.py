@@ -274,3 +274,24 @@ def test_a_start_value_the_fmu_cannot_take_names_its_line(tmp_path, third_party_
     with pytest.raises(ConfigError, match=rf"^{path}, line 6: 'independent': no start value "
                                           "can be set for this variable of m.fmu"):
         update_case(case, tmp_path / "references")
+
+
+def test_an_fmu_without_outputs_needs_the_variables_named(tmp_path, third_party_fmus):
+    import re
+    import zipfile
+
+    quiet = tmp_path / "quiet.fmu"  # add.fmu with its one output made a local variable
+    with zipfile.ZipFile(third_party_fmus["add"]) as src, zipfile.ZipFile(quiet, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(b'causality="output"', b'causality="local"')
+                data = re.sub(rb"<Outputs>.*?</Outputs>", b"", data, flags=re.S)
+            dst.writestr(item, data)
+    path = tmp_path / "suite.toml"
+    path.write_text(fmu_case("quiet.fmu", step_s=0.01))
+    with pytest.raises(ConfigError, match=rf"^{path}, line 1: quiet\.fmu has no outputs: name "
+                                          "the variables to compare"):
+        load_suite(path)
+    path.write_text(fmu_case("quiet.fmu", step_s=0.01, outputs='["y"]'))
+    assert load_suite(path).cases["x"].outputs == ("y",)
