@@ -58,7 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.errors import ConfigError
+from cosim.errors import ConfigError, CosimError
 from cosim.regress.cases import Case, ClosedLoopCase, FmuCase, Where, grid_problem
 from cosim.regress.compare import Tolerance
 from cosim.regress.inputs import RULES
@@ -356,7 +356,7 @@ def _closed_loop(s: _Spec, fmu: Path | None, version: int | None,
 
             try:
                 interface = load_plant_map(plant_map, fmu).interface
-            except Exception as e:
+            except CosimError as e:
                 raise s.error("plant_map", str(e)) from None
     numbers = {k: s.number(k, d, positive=k != "start_s") for k, d in CLOSED_LOOP_DEFAULTS.items()}
     _grid(s, numbers["start_s"], numbers["stop_s"], numbers["step_s"])
