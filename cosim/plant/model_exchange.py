@@ -214,6 +214,16 @@ class ModelExchange:
         if status < 0:
             raise self._error(status, "initialisation (event iteration)")
 
+    def advance(self, t_s: float, t_end: float) -> None:
+        """Integrate from t_s to t_end with the inputs as they are set now: for an FMU driven
+        through its own variables (the regression replay), whose caller sets the inputs
+        before the step and reads what it records after it."""
+        self._start.value, self._end.value = t_s, t_end
+        n = self._step()
+        if n:
+            self._after_step(n)
+        self.plant.time_s = self._end.value
+
     def _step_values(self) -> Callable[[float, float, float, float, float],
                                        tuple[float, float, float]]:
         """FmuPlant.step_values for Model Exchange: one driver call per communication step."""
