@@ -1,4 +1,5 @@
-"""Disturbance scenarios (MODEL.md): rail vertical velocity and suspended mass on the time grid.
+"""Disturbance scenarios (docs/model.md): rail vertical velocity and suspended mass on the time
+grid.
 
 Every scenario is a pure function of the time grid, so the master samples it once before the
 loop (zero-order hold: the value at t_k is held over [t_k, t_k + h]).
@@ -55,7 +56,7 @@ class Track:
 
 @dataclass(frozen=True)
 class MassRamp:
-    """Load variation (Fig. 5, as MODEL.md defines it): a linear ramp of the suspended mass."""
+    """Load variation (Fig. 5, as docs/model.md defines it): a linear ramp of the suspended mass."""
 
     mass_start_kg: float
     mass_end_kg: float
@@ -141,7 +142,7 @@ class Scenario:
 
 
 SCENARIOS = ("track", "load", "random", "none")
-LOAD_INCREASE = 0.25  # MODEL.md: the load ramp adds 25 % of the nominal mass
+LOAD_INCREASE = 0.25  # docs/model.md: the load ramp adds 25 % of the nominal mass
 
 
 POSITIVE = ("accel_m_s2", "jerk_m_s3", "mass_start_kg", "mass_end_kg")

@@ -39,7 +39,7 @@ FMI_HEADERS = {2: ["fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.
                3: ["fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h"]}
 
 DESCRIPTION = ("Nonlinear EMS maglev suspension (Yang, Zolotas, Chen et al.), corrected "
-               "equations of MODEL.md")
+               "equations of docs/model.md")
 
 
 class FmuBuildError(RuntimeError):

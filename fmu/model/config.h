@@ -1,4 +1,4 @@
-/* MaglevSuspension: the variables of the EMS maglev plant (docs: shared/reference/MODEL.md).
+/* MaglevSuspension: the variables of the EMS maglev plant (docs: docs/model.md).
  * The value references here are read by fmu/source_fmu.py, which writes the model descriptions;
  * start values come from the generated start_values.h (fmu.parameters.PAPER). */
 #ifndef CONFIG_H
@@ -6,7 +6,7 @@
 
 #include "start_values.h"
 
-#define N_STATES 3 /* I, Z_dot, G: the order of x = [i, z_dot, gap] in MODEL.md */
+#define N_STATES 3 /* I, Z_dot, G: the order of x = [i, z_dot, gap] in docs/model.md */
 #define N_EVENT_INDICATORS 0
 #define HAS_EVENTS 0 /* no discrete states: no state or time events */
 

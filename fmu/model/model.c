@@ -1,4 +1,4 @@
-/* MaglevSuspension physics: the corrected plant equations of MODEL.md, nothing else. */
+/* MaglevSuspension physics: the corrected plant equations of docs/model.md, nothing else. */
 #include <math.h>
 
 #include "instance.h"

@@ -58,7 +58,8 @@ MODEL = ModelSource(
     identifier=MODEL_IDENTIFIER,
     model_dir=HERE,
     variables=VARIABLES_WITH_EVENTS,
-    description="Maglev suspension (MODEL.md) with landing skids and a load step: a plant with "
+    description="Maglev suspension (docs/model.md) with landing skids and a load step: a plant "
+                "with "
                 "state and time events for the tests",
     event_indicators=("z_land", "z_lift"),
     build_inputs=(Path(__file__).resolve(),),

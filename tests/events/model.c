@@ -1,4 +1,4 @@
-/* MaglevSkids physics: the plant of fmu/model/model.c (MODEL.md's corrected equations, the
+/* MaglevSkids physics: the plant of fmu/model/model.c (docs/model.md's corrected equations, the
  * paper's signs), plus landing skids and a load step, so that the plant has real events.
  *
  * Skids. With the paper's signs (d²Z/dt² = g - F/M, dG/dt = zt_dot - Z_dot) a magnet whose

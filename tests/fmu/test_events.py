@@ -105,7 +105,7 @@ def event_times(run: OpenLoop) -> np.ndarray:
 
 
 def reference_events() -> list[tuple[str, float]]:
-    """The open-loop scenario by scipy (DOP853 with its own event location), from MODEL.md's
+    """The open-loop scenario by scipy (DOP853 with its own event location), from docs/model.md's
     equations (fmu_harness.rhs, written independently of the C) and the skid rules of
     tests/events/model.c."""
     p = PAPER
