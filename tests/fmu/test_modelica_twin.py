@@ -2,9 +2,8 @@
 
 `fmu/modelica/MaglevSuspension.mo` restates docs/model.md's equations in Modelica, and rumoca
 simulates the wrapper `MaglevSuspensionTest.mo`: the open-loop plant under a coil-voltage
-pulse. Three
-independent codes, rumoca on the Modelica text, scipy on the equations written out below, and the
-C FMUs, must trace the same air gap over an excursion of a few millimetres.
+pulse. Three independent codes, rumoca on the Modelica text, scipy on the equations written out
+below, and the C FMUs, must trace the same air gap over an excursion of a few millimetres.
 
 The pulse switches only at points of the 1 ms communication grid, so a co-simulation master that
 holds the input constant over each step (zero-order hold) feeds the FMU exactly the same input.
