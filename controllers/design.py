@@ -1,23 +1,31 @@
 """Controller design from a linear model: the paper's DOBC and the two baselines.
 
 Sign convention of the paper: u = Kx·x, so Kx = −K of python-control's u = −K·x.
+
+The DOBC and the LQR, which every `maglev-cosim run` designs, call the two SciPy routines that
+python-control's `lqr` and `StateSpace.sample(method="zoh")` call (without slycot), in the same
+way: importing python-control costs about a second (it imports matplotlib.pyplot and
+scipy.signal), ten times the 5 s run it would precede. tests/controllers/test_design.py checks
+that both give python-control's numbers to the last bit. The LQR-I, a baseline, uses
+python-control itself, imported when it is designed.
 """
 
 from __future__ import annotations
 
-import control
 import numpy as np
-from scipy.optimize import brentq
 
 from controllers.discrete import DiscreteController
 from controllers.linear_model import LinearModel
 
 
 def lqr_gain(model: LinearModel, Q: np.ndarray | None = None, R: float = 0.1) -> np.ndarray:
-    """Kx (1×n) of the LQR with weights (21): Q = I₃, R = 0.1."""
+    """Kx (1×n) of the LQR with weights (21): Q = I₃, R = 0.1 (python-control's `lqr`)."""
+    from scipy.linalg import solve_continuous_are
+
     Q = np.eye(model.A.shape[0]) if Q is None else Q
-    K, _, _ = control.lqr(model.A, model.Bu, Q, R)
-    return -np.asarray(K)
+    R_ = np.array(R, ndmin=2, dtype=float)
+    X = solve_continuous_are(model.A, model.Bu, Q, R_)
+    return -np.linalg.solve(R_, model.Bu.T @ X)
 
 
 def compensation_gain(model: LinearModel, Kx: np.ndarray, Bld: np.ndarray) -> np.ndarray:
@@ -37,10 +45,14 @@ def observer_zoh(
     F = -L @ Bld
     if np.any(np.linalg.eigvals(F).real >= 0):
         raise ValueError("observer gain L makes -L·Bld not Hurwitz (Theorem 1): choose L > 0")
+    from scipy.linalg import expm
+
     G = np.hstack([-L @ Bld @ L - L @ model.A, -L @ model.Bu])
-    sampled = control.ss(F, G, np.eye(F.shape[0]), 0).sample(step_s, method="zoh")
+    # ZOH as scipy.signal.cont2discrete does it: expm(h·[[F, G], [0, 0]]) = [[Φ, Γ], [0, I]]
+    k, m = G.shape
+    sampled = expm(step_s * np.block([[F, G], [np.zeros((m, k)), np.zeros((m, m))]]))[:k]
     n = model.A.shape[0]
-    return np.asarray(sampled.A), np.asarray(sampled.B[:, :n]), np.asarray(sampled.B[:, n:])
+    return sampled[:, :k], sampled[:, k:k + n], sampled[:, k + n:]
 
 
 def design_lqr(model: LinearModel, step_s: float, u_limit_V: float | None = None
@@ -80,11 +92,11 @@ def design_dobc(
 def lqri_gains(model: LinearModel, integral_weight: float, R: float = 0.1
                ) -> tuple[np.ndarray, float]:
     """LQR on x augmented with ξ = ∫y dt, weights diag(Q = I₃, integral_weight) and R."""
+    import control
+
     n = model.A.shape[0]
-    A_aug = np.block([[model.A, np.zeros((n, 1))], [model.C, np.zeros((1, 1))]])
-    B_aug = np.vstack([model.Bu, [[0.0]]])
     Q_aug = np.diag([1.0] * n + [integral_weight])
-    K, _, _ = control.lqr(A_aug, B_aug, Q_aug, R)
+    K, _, _ = control.lqr(model.A, model.Bu, Q_aug, R, integral_action=np.asarray(model.C))
     K = -np.asarray(K)
     return K[:, :n], float(K[0, n])
 
@@ -108,6 +120,8 @@ def matched_integral_weight(model: LinearModel, observer_gain: float = 15.0) -> 
         A_cl = np.block([[model.A + model.Bu @ Kx_i, model.Bu * Ki],
                          [model.C, np.zeros((1, 1))]])
         return slowest_pole(A_cl) - target
+
+    from scipy.optimize import brentq
 
     lo, hi = -6.0, 14.0
     if mismatch(lo) * mismatch(hi) > 0:

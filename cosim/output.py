@@ -42,12 +42,11 @@ import os
 import signal
 import tempfile
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
-from fmpy.util import write_csv
 
 from cosim.errors import ConfigError, OutputError
 from cosim.plots import RUN_FIGURE_NAMES
@@ -233,13 +232,35 @@ def interrupts_held() -> Iterator[None]:
                 raise KeyboardInterrupt
 
 
+CSV_CHUNK_ROWS = 8192  # rows formatted at a time: a long run's text is never all in memory
+
+
+def write_result_csv(path: str | os.PathLike, columns: Sequence[str], data: np.ndarray) -> None:
+    """The FMI cross-check CSV that fmpy.util.write_csv writes, character for character: a
+    quoted header, then one row per line, each value as `str(numpy.float64)`, the shortest text
+    that reads back as the same double (the same as Python's `repr(float)`: 'nan', '-0.0',
+    '1e-05', '1.2345e+20').
+
+    fmpy's writer reads the array element by element through a record view (60 s of a run,
+    720 000 values, take it seconds); here each chunk of rows becomes one list of Python floats
+    and is formatted by `repr` in C. tests/cosim/test_result_csv.py compares the two texts.
+    """
+    data = np.asarray(data, dtype=np.float64)
+    if data.ndim != 2 or data.shape[1] != len(columns):
+        raise ValueError(f"data of shape {data.shape} for {len(columns)} columns")
+    row = ",".join(["{!r}"] * len(columns)).format
+    with open(path, "w", newline="\n") as f:
+        f.write(",".join(f'"{c}"' for c in columns) + "\n")
+        for start in range(0, len(data), CSV_CHUNK_ROWS):
+            rows = data[start:start + CSV_CHUNK_ROWS].tolist()
+            f.write("\n".join([row(*values) for values in rows]))
+            f.write("\n")
+
+
 def _write_csv(result) -> Callable[[Path], None]:
-    """The FMI cross-check CSV layout (quoted header, time first) via fmpy.util.write_csv."""
+    """The FMI cross-check CSV layout (quoted header, time first), readable by fmpy."""
     traj = result.trajectory
-    columns, data = traj.columns, traj.data
-    table = np.rec.fromarrays(data.T, names=list(columns)) if len(data) else np.zeros(
-        0, dtype=[(c, float) for c in columns])
-    return lambda tmp: write_csv(tmp, table)
+    return lambda tmp: write_result_csv(tmp, traj.columns, traj.data)
 
 
 def _write_figure(result, name: str) -> Callable[[Path], None]:

@@ -1,13 +1,12 @@
-"""Figures of a run and of the paper reproduction (matplotlib, no display needed)."""
+"""Figures of a run and of the paper reproduction (matplotlib, no display needed).
+
+matplotlib is imported when the first figure is made (`plt`, an attribute of this module, does
+it): the run folder needs only the figures' names, and `--no-plot` should not pay for pyplot.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
-
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 
 # column, y label, scale to the plotted unit, file name
 RUN_FIGURES = (
@@ -25,7 +24,7 @@ def save(fig, path: Path) -> Path:
         fig.tight_layout()
         fig.savefig(path, dpi=110, format="png")
     finally:
-        plt.close(fig)
+        _pyplot().close(fig)
     return path
 
 
@@ -34,10 +33,25 @@ def run_figure(result, name: str):
     column, label, scale = next((c, lab, s) for c, lab, s, n in RUN_FIGURES if n == name)
     traj = result.trajectory
     cfg = result.config
-    fig, ax = plt.subplots(figsize=(7, 3.5))
+    fig, ax = _pyplot().subplots(figsize=(7, 3.5))
     ax.plot(traj["time"], traj[column] * scale)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(label)
     ax.set_title(f"{cfg['controller']} on scenario {cfg['scenario']['name']} ({cfg['interface']})")
     ax.grid(True, alpha=0.3)
     return fig
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only: no display, and no GUI toolkit to import
+    import matplotlib.pyplot
+
+    return matplotlib.pyplot
+
+
+def __getattr__(name: str):
+    if name == "plt":
+        return _pyplot()
+    raise AttributeError(f"module 'cosim.plots' has no attribute {name!r}")

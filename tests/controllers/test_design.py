@@ -144,3 +144,41 @@ def test_lqri_weight_follows_the_observer_gain_of_the_dobc_it_is_compared_with()
     Kx, Ki = np.array([ctrl.gains["Kx"]]), ctrl.gains["Ki"][0]
     A_cl = np.block([[MODEL.A + MODEL.Bu @ Kx, MODEL.Bu * Ki], [MODEL.C, np.zeros((1, 1))]])
     assert slowest_pole(A_cl) == pytest.approx(-5.0, abs=1e-4)
+
+
+# The LQR and the observer's ZOH call SciPy as python-control does (controllers/design.py):
+# equal to the last bit, for the paper's model and for a perturbed one, and for several steps.
+@pytest.mark.parametrize("scale", [1.0, 1.7])
+def test_lqr_gain_is_python_controls_to_the_last_bit(scale):
+    import control
+
+    model = LinearModel(A=MODEL.A * scale, Bu=MODEL.Bu, Bd=MODEL.Bd, C=MODEL.C)
+    K, _, _ = control.lqr(model.A, model.Bu, np.eye(3), 0.1)
+    np.testing.assert_array_equal(lqr_gain(model), -np.asarray(K))
+
+
+@pytest.mark.parametrize("step_s", [1e-3, 2.5e-4, 1e-2])
+def test_observer_zoh_is_python_controls_sample_to_the_last_bit(step_s):
+    import control
+
+    L, Bld = 15.0 * np.eye(3), np.eye(3)
+    F = -L @ Bld
+    G = np.hstack([-L @ Bld @ L - L @ MODEL.A, -L @ MODEL.Bu])
+    sampled = control.ss(F, G, np.eye(3), 0).sample(step_s, method="zoh")
+    Phi, Gx, Gu = observer_zoh(MODEL, L, Bld, step_s)
+    np.testing.assert_array_equal(Phi, np.asarray(sampled.A))
+    np.testing.assert_array_equal(Gx, np.asarray(sampled.B[:, :3]))
+    np.testing.assert_array_equal(Gu, np.asarray(sampled.B[:, 3:]))
+
+
+@pytest.mark.parametrize("weight", [1e2, 3.3e6, 1e10])
+def test_lqri_gains_equal_the_lqr_of_the_augmented_system(weight):
+    import control
+
+    from controllers.design import lqri_gains
+
+    A_aug = np.block([[MODEL.A, np.zeros((3, 1))], [MODEL.C, np.zeros((1, 1))]])
+    B_aug = np.vstack([MODEL.Bu, [[0.0]]])
+    K, _, _ = control.lqr(A_aug, B_aug, np.diag([1.0, 1.0, 1.0, weight]), 0.1)
+    Kx, Ki = lqri_gains(MODEL, weight)
+    np.testing.assert_array_equal(np.hstack([Kx, [[Ki]]]), -np.asarray(K))

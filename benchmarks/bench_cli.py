@@ -1,0 +1,112 @@
+"""What a user waits for: whole `maglev-cosim` commands against FMPy's own command line.
+
+Every case is a fresh process, timed from start to exit. The cases run alternately (one of
+each, then again, rotating which goes first), so a load that comes and goes on the machine
+falls on all of them alike; the table shows medians of --repeat runs (at least 5) and the
+ratios of those medians from this one run. Ratios from different runs are not comparable.
+
+    python benchmarks/bench_cli.py [--repeat 7] [--tree PATH]
+
+--tree is the checkout whose code is timed (default: this one); it goes first on PYTHONPATH.
+The loop case is the in-process `cosim.run(stop_s=60)` alone (no files, import excluded), the
+yardstick of the 60 s command. The targets are the project's (README, "Performance").
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+LOOP = ("import time, cosim; t = time.perf_counter(); cosim.run(stop_s=60.0); "
+        "print(time.perf_counter() - t)")
+
+# (case, numerator, denominator, the target ratio)
+TARGETS = (("run --stop 5 --no-plot", "fmpy simulate 5 s", 1.5),
+           ("run --stop 5 (figures)", "fmpy simulate 5 s", 3.0),
+           ("run --stop 60 --no-plot", "cosim.run 60 s loop (in-process)", 2.0),
+           ("--help", "fmpy info", 1.5))
+
+
+def _fmu_path(python: str, env: dict) -> str:
+    done = subprocess.run([python, "-c", "import fmu; print(fmu.ensure_fmus().fmi2)"],
+                          env=env, capture_output=True, text=True, check=True)
+    return done.stdout.strip()
+
+
+def cases(python: str, fmu: str, out: Path) -> dict[str, list[str]]:
+    fmpy = [python, "-c", "import sys; from fmpy.cli import main; sys.exit(main())"]
+    cosim = [python, "-m", "cosim"]
+    return {
+        "fmpy info": [*fmpy, "info", fmu],
+        "--help": [*cosim, "--help"],
+        "fmpy simulate 5 s": [*fmpy, "simulate", fmu, "--stop-time", "5", "--step-size", "1e-3",
+                              "--output-interval", "1e-3", "--output-file",
+                              str(out / "fmpy.csv")],
+        "run --stop 5 --no-plot": [*cosim, "run", "--stop", "5", "--no-plot", "--out",
+                                   str(out / "run5")],
+        "run --stop 5 (figures)": [*cosim, "run", "--stop", "5", "--out", str(out / "run5p")],
+        "run --stop 60 --no-plot": [*cosim, "run", "--stop", "60", "--no-plot", "--out",
+                                    str(out / "run60")],
+        "cosim.run 60 s loop (in-process)": [python, "-c", LOOP],
+    }
+
+
+def time_once(command: list[str], env: dict, cwd: Path, inner: bool) -> float:
+    start = time.perf_counter()
+    done = subprocess.run(command, env=env, cwd=cwd, capture_output=True, text=True)
+    elapsed = time.perf_counter() - start
+    if done.returncode != 0:
+        sys.exit(f"bench_cli: {' '.join(command[:4])} ... failed ({done.returncode}):\n"
+                 f"{done.stderr[-2000:]}")
+    return float(done.stdout.split()[-1]) if inner else elapsed
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=7, help="runs of each case (min 5)")
+    parser.add_argument("--tree", type=Path, default=HERE.parent,
+                        help="the checkout to time (default: this one)")
+    args = parser.parse_args()
+    if args.repeat < 5:
+        parser.error("--repeat must be at least 5: a median of fewer says little")
+    env = {**os.environ, "PYTHONPATH": str(args.tree.resolve()), "MPLBACKEND": "Agg"}
+    python = sys.executable
+    fmu = _fmu_path(python, env)
+    times: dict[str, list[float]] = {}
+    with tempfile.TemporaryDirectory(prefix="bench-cli-") as tmp:
+        commands = cases(python, fmu, Path(tmp))
+        names = list(commands)
+        for name in names:  # one unmeasured round: the FMUs, driver and caches are warm
+            time_once(commands[name], env, Path(tmp), name.endswith("(in-process)"))
+        for i in range(args.repeat):
+            order = names[i % len(names):] + names[:i % len(names)]
+            for name in order:
+                times.setdefault(name, []).append(
+                    time_once(commands[name], env, Path(tmp), name.endswith("(in-process)")))
+    median = {name: statistics.median(t) for name, t in times.items()}
+    print(f"tree {args.tree.resolve()}, FMU {fmu}, {args.repeat} runs each, os.cpu_count() "
+          f"{os.cpu_count()}")
+    print(f"| {'case':34} | median [s] | min [s] | max [s] |")
+    print(f"|{'-' * 36}|-----------:|--------:|--------:|")
+    for name in names:
+        t = times[name]
+        print(f"| {name:34} | {median[name]:10.3f} | {min(t):7.3f} | {max(t):7.3f} |")
+    print()
+    print(f"| {'ratio':60} | value | target |")
+    print(f"|{'-' * 62}|------:|-------:|")
+    for num, den, target in TARGETS:
+        ratio = median[num] / median[den]
+        mark = "ok" if ratio <= target else "MISSED"
+        print(f"| {num + ' / ' + den:60} | {ratio:5.2f} | ≤ {target:g} {mark} |")
+
+
+if __name__ == "__main__":
+    main()
