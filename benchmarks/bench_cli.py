@@ -8,8 +8,9 @@ ratios of those medians from this one run. Ratios from different runs are not co
     python benchmarks/bench_cli.py [--repeat 7] [--tree PATH]
 
 --tree is the checkout whose code is timed (default: this one); it goes first on PYTHONPATH.
-The loop case is the in-process `cosim.run(stop_s=60)` alone (no files, import excluded), the
-yardstick of the 60 s command. The targets are the project's (README, "Performance").
+The loop case is the in-process `cosim.run(stop_s=60)` alone (no files; the imports excluded by
+a short run before it), the yardstick of the 60 s command. The targets are the project's
+(README, "Performance").
 """
 
 from __future__ import annotations
@@ -25,8 +26,9 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 
-LOOP = ("import time, cosim; t = time.perf_counter(); cosim.run(stop_s=60.0); "
-        "print(time.perf_counter() - t)")
+# a first short run imports what a run imports (the CLI pays that too, and it is not the loop)
+LOOP = ("import time, cosim; cosim.run(stop_s=0.01); t = time.perf_counter(); "
+        "cosim.run(stop_s=60.0); print(time.perf_counter() - t)")
 
 # (case, numerator, denominator, the target ratio)
 TARGETS = (("run --stop 5 --no-plot", "fmpy simulate 5 s", 1.5),

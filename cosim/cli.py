@@ -14,11 +14,33 @@ from cosim.options import apply, check, scenario_rule
 from cosim.plant import INTERFACES
 from cosim.plant.model_exchange import EVENT_TOL_S, INTEGRATORS
 from cosim.regress import cli as regress_cli
-from cosim.scenarios import SCENARIOS, MassRamp, RandomTrack, Track
+from cosim.scenarios import LOAD_INCREASE, SCENARIOS, MassRamp, RandomTrack, Track
 from cosim.sweep import cli as sweep_cli
 from fmu.builder import FmuBuildError
 
 SCENARIO_PARTS = (("track / load", Track), ("load", MassRamp), ("random", RandomTrack))
+# what cosim.scenarios.make_scenario puts in where a field has no default of its own
+_MISSING_DEFAULTS = {
+    "mass_start_kg": " (default: --mass-kg)",
+    "mass_end_kg": f" (default: the start mass + {LOAD_INCREASE * 100:g} %%)",
+}
+
+
+class _Version(argparse.Action):
+    """--version: the installed distribution's version, looked up only when asked for."""
+
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            text = version("maglev-cosim")
+        except PackageNotFoundError:
+            text = "unknown (not installed: pip install -e . in the checkout)"
+        print(f"{parser.prog} {text}")
+        parser.exit(0)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -39,7 +61,8 @@ def _add_scenario_options(parser: argparse.ArgumentParser) -> None:
             if f.name in seen:
                 continue
             seen.add(f.name)
-            default = "" if f.default is MISSING else f" (default {f.default})"
+            default = _MISSING_DEFAULTS.get(f.name, "") if f.default is MISSING else (
+                f" (default {f.default})")
             group.add_argument(f"--{f.name.replace('_', '-')}", dest=f"sc_{f.name}",
                                type=number(int if f.name == "seed" else float), metavar="X",
                                help=f"{cls.__name__}.{f.name}{default}")
@@ -66,22 +89,26 @@ def _check_run_arguments(args: argparse.Namespace) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="maglev-cosim", description=__doc__)
+    parser.add_argument("--version", action=_Version, help="print the version and exit")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     run = sub.add_parser("run", help="one closed-loop co-simulation, written to a folder")
     run.add_argument("--plant", type=Path, help="plant FMU (default: the project's own, FMI 2)")
     run.add_argument("--plant-map", type=Path, metavar="MAP",
-                     help="TOML plant map for an FMU with other names, units or conventions")
+                     help="TOML plant map for an FMU with other names, units or conventions "
+                     "(default: none, the project's own names)")
     run.add_argument("--interface", choices=INTERFACES,
                      help="Co-Simulation or Model Exchange (default: the map's, else cs)")
-    run.add_argument("--controller", choices=CONTROLLERS, default="dobc")
-    run.add_argument("--scenario", choices=SCENARIOS, default="track")
+    run.add_argument("--controller", choices=CONTROLLERS, default="dobc",
+                     help="the paper's composite DOBC, or a baseline (default dobc)")
+    run.add_argument("--scenario", choices=SCENARIOS, default="track",
+                     help="disturbance scenario, docs/model.md (default track)")
     run.add_argument("--step", type=number(float), default=1e-3, metavar="S",
                      help="communication step [s] (default 0.001)")
     run.add_argument("--start", type=number(float), default=0.0, metavar="T",
-                     help="start time [s]")
+                     help="start time [s] (default 0)")
     run.add_argument("--stop", type=number(float), default=5.0, metavar="T",
-                     help="stop time [s]")
+                     help="stop time [s] (default 5)")
     run.add_argument("--rtol", type=number(float), default=1e-10,
                      help="relative tolerance of the ME solver (default 1e-10)")
     run.add_argument("--event-tol", type=number(float), default=EVENT_TOL_S, metavar="S",
@@ -89,7 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--integrator", choices=INTEGRATORS, default="dopri5",
                      help="ME: Dormand-Prince 5(4) (default) or CVode BDF, for a stiff plant")
     run.add_argument("--voltage-limit", action="store_true",
-                     help="clip |V_coil - Vo| to Table II's 3·Io·Rc")
+                     help="clip |V_coil - Vo| to Table II's 3·Io·Rc (default: no limit)")
     run.add_argument("--observer-gain", type=number(float), default=15.0, metavar="L",
                      help="DOBC observer gain, L = value·I (default 15, eq. 28)")
     run.add_argument("--integral-weight", type=number(float), metavar="Q",
@@ -97,7 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
                      "slowest pole)")
     run.add_argument("--out", type=Path, help="output folder "
                      "(default results/run-<scenario>-<controller>/)")
-    run.add_argument("--no-plot", action="store_true", help="skip the PNG figures")
+    run.add_argument("--no-plot", action="store_true",
+                     help="skip the PNG figures (default: write them)")
     run.add_argument("--record-every", type=number(int), default=1, metavar="N",
                      help="record every N-th communication point in result.csv (default 1: "
                      "all); the metrics always use every step")
@@ -109,8 +137,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_options(run)
 
     rep = sub.add_parser("reproduce", help="the paper's figures 2-5 and a comparison table")
-    rep.add_argument("--out", type=Path, default=Path("results"), help="default results/")
-    rep.add_argument("--interface", choices=INTERFACES, default="cs")
+    rep.add_argument("--out", type=Path, default=Path("results"),
+                     help="output folder (default results/)")
+    rep.add_argument("--interface", choices=INTERFACES, default="cs",
+                     help="Co-Simulation or Model Exchange (default cs)")
 
     chk = sub.add_parser("check-plant", help="check a plant map or FMU against the roles")
     chk.add_argument("target", type=Path, help="MAP.toml or FMU")
@@ -121,7 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
     sweep_cli.add_parser(sub)
 
     bld = sub.add_parser("build-fmu", help="build the plant FMUs (FMI 2 and FMI 3) from C")
-    bld.add_argument("--out", type=Path, help="output folder (default fmu/build/)")
+    bld.add_argument("--out", type=Path, help="output folder (default: the user cache, "
+                     "$XDG_CACHE_HOME or ~/.cache/maglev-cosim/, where every command looks)")
     return parser
 
 
@@ -212,7 +243,8 @@ def _build_fmu(args: argparse.Namespace) -> int:
     from fmu import build_fmus
 
     paths = build_fmus(args.out)
-    print(f"wrote {paths.fmi2}\nwrote {paths.fmi3}")
+    done = "wrote" if args.out is not None else "cached"  # a cache entry is built only once
+    print(f"{done} {paths.fmi2}\n{done} {paths.fmi3}")
     return 0
 
 

@@ -9,6 +9,7 @@ FMUs keep `sources/`, so `fmpy compile` rebuilds them on another platform.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import shutil
 import subprocess
@@ -20,7 +21,6 @@ from pathlib import Path
 
 from fmu.source_fmu import (
     MODEL_DIR,
-    PACKAGE_DIR,
     SRC_DIR,
     FmuBuildError,
     ModelSource,
@@ -29,10 +29,43 @@ from fmu.source_fmu import (
     write_source_fmu,
 )
 
-BUILD_DIR = PACKAGE_DIR / "build"
+__all__ = ["MODEL_DIR", "FmuBuildError", "FmuPaths", "ModelSource", "build_fmus", "cache_dir",
+           "ensure_fmus", "user_cache"]
 
-__all__ = ["BUILD_DIR", "MODEL_DIR", "FmuBuildError", "FmuPaths", "ModelSource", "build_fmus",
-           "ensure_fmus"]
+
+def user_cache() -> Path:
+    """The per-user cache of built binaries: $XDG_CACHE_HOME/maglev-cosim, else
+    ~/.cache/maglev-cosim (the XDG base-directory rule; the project runs on POSIX only, its
+    run folders are locked with fcntl). Never inside the installed package, which a system or
+    wheel install keeps read-only and shared."""
+    base = os.environ.get("XDG_CACHE_HOME", "")
+    root = Path(base) if os.path.isabs(base) else Path.home() / ".cache"  # XDG: relative = unset
+    return root / "maglev-cosim"
+
+
+def _build_key(model: ModelSource, all_warnings: bool, warnings_as_errors: bool) -> str:
+    """What the FMUs are a function of: every source file, the variable table, the build
+    options, FMPy (its CMake project and FMI headers) and the platform."""
+    import platform
+
+    import fmpy
+
+    digest = hashlib.sha256()
+    for path in source_files(model):
+        digest.update(f"{path.name}\0{len(path.read_bytes())}\0".encode())
+        digest.update(path.read_bytes())
+    digest.update(repr((model.identifier, model.variables, model.event_indicators,
+                        all_warnings, warnings_as_errors, fmpy.__version__, sys.platform,
+                        platform.machine())).encode())
+    return digest.hexdigest()[:16]
+
+
+def cache_dir(model: ModelSource | None = None) -> Path:
+    """Where ensure_fmus keeps the FMUs of `model` (default: the plant), built with the
+    default options: a folder of the user cache named after the hash of what they are built
+    from, so a changed source is a new folder and a cached folder is never stale."""
+    model = model or plant_source()
+    return user_cache() / f"fmu-{_build_key(model, False, False)}"
 
 
 @dataclass(frozen=True)
@@ -108,13 +141,19 @@ def build_fmus(out_dir: Path | None = None, *, all_warnings: bool = False,
                warnings_as_errors: bool = False, model: ModelSource | None = None
                ) -> FmuPaths:
     """Build `MaglevSuspension.fmu` (FMI 2.0) and `MaglevSuspension_fmi3.fmu` (FMI 3.0), or
-    those of another `model`, in `out_dir` (default `fmu/build/`). Raises FmuBuildError if the
-    tools or the build fail."""
+    those of another `model`, in `out_dir` (default: the user cache, `cache_dir()`). Raises
+    FmuBuildError if the tools or the build fail."""
     from fmpy.util import create_zip_archive
 
     model = model or plant_source()
-    out_dir = Path(out_dir) if out_dir is not None else BUILD_DIR
-    out_dir.mkdir(parents=True, exist_ok=True)
+    if out_dir is None:
+        return _build_into_cache(model, all_warnings, warnings_as_errors)
+    out_dir = Path(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise FmuBuildError(f"cannot create the output folder {out_dir}: {e.strerror or e}; "
+                            "choose a folder you can write to") from None
     _check_tools()
     paths = _paths(model, out_dir)
     with tempfile.TemporaryDirectory(prefix="maglev-fmu-") as tmp:
@@ -125,16 +164,44 @@ def build_fmus(out_dir: Path | None = None, *, all_warnings: bool = False,
             write_source_fmu(unzipdir, version, model)
             _compile(model, unzipdir, build_dir, all_warnings, warnings_as_errors)
             target = paths.for_version(version)
-            partial = target.with_suffix(".fmu.tmp")
+            partial = target.with_name(f".{target.name}.{os.getpid()}.tmp")  # one per process
             create_zip_archive(partial, unzipdir)
             partial.replace(target)  # never leave a half-written FMU behind
     return paths
 
 
-def ensure_fmus() -> FmuPaths:
-    """The FMUs in `fmu/build/`, rebuilt only if missing or older than any source file."""
-    paths = _paths(plant_source(), BUILD_DIR)
-    newest_source = max(p.stat().st_mtime for p in source_files())
-    if all(p.is_file() and p.stat().st_mtime >= newest_source for p in (paths.fmi2, paths.fmi3)):
+def _build_into_cache(model: ModelSource, all_warnings: bool, warnings_as_errors: bool
+                      ) -> FmuPaths:
+    """The cache entry of these sources and options, built if there is none: into a fresh
+    folder beside it, then renamed into place, so that processes building at the same time (a
+    sweep's workers, two terminals) each see a complete entry or none; the first rename wins.
+    An entry is named by the hash of everything it is built from, so it is never stale."""
+    final = user_cache() / f"fmu-{_build_key(model, all_warnings, warnings_as_errors)}"
+    paths = _paths(model, final)
+    if paths.fmi2.is_file() and paths.fmi3.is_file():
         return paths
-    return build_fmus(BUILD_DIR)
+    try:
+        final.parent.mkdir(parents=True, exist_ok=True)
+        fresh = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
+    except OSError as e:
+        raise FmuBuildError(f"cannot write the FMU cache {final.parent}: {e.strerror or e}; "
+                            "set XDG_CACHE_HOME to a folder you can write to") from None
+    try:
+        build_fmus(fresh, all_warnings=all_warnings, warnings_as_errors=warnings_as_errors,
+                   model=model)
+        fresh.chmod(0o755)  # mkdtemp makes it private; the FMUs are meant to be read
+        try:
+            os.rename(fresh, final)
+        except OSError as e:  # another process renamed its complete build there first
+            if not (paths.fmi2.is_file() and paths.fmi3.is_file()):
+                raise FmuBuildError(f"cannot move the built FMUs into {final}: "
+                                    f"{e.strerror or e}; remove that folder and retry") from None
+    finally:
+        shutil.rmtree(fresh, ignore_errors=True)
+    return paths
+
+
+def ensure_fmus() -> FmuPaths:
+    """The plant FMUs from the user cache, built there first if this version of the sources
+    has none."""
+    return _build_into_cache(plant_source(), False, False)

@@ -2,14 +2,15 @@
 library, once, cached.
 
 The driver is compiled by CMake (the `cmake` the project installs from PyPI, or one on PATH)
-with the FMI headers that FMPy ships, the first time a Model Exchange plant is opened, and
-rebuilt only when the source or those headers are newer than the cached library. A build is
+with the FMI headers that FMPy ships, the first time a Model Exchange plant is opened, into the
+user cache (`cache_dir`), in a folder named after the hash of what it is built from. A build is
 made in a temporary folder and moved into the cache in one rename, so that processes starting
 at the same time (a sweep's workers) never load a half-written library.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import subprocess
@@ -37,10 +38,23 @@ endif()
 
 
 def cache_dir() -> Path:
-    """Where the built driver is kept: beside the plant FMUs, in fmu/build/."""
-    from fmu.builder import BUILD_DIR
+    """Where the built driver is kept: a folder of the user cache (fmu.builder.user_cache, the
+    plant FMUs' rule) named after the hash of the sources, the FMI headers, the CMake project,
+    FMPy and the platform, so that a changed source is a new folder, never a stale library."""
+    import platform
+    import sys
 
-    return BUILD_DIR / "me-driver"
+    import fmpy
+
+    from fmu.builder import user_cache
+
+    digest = hashlib.sha256()
+    for path in (*SOURCES, *_headers()):
+        digest.update(f"{path.name}\0{len(path.read_bytes())}\0".encode())
+        digest.update(path.read_bytes())
+    digest.update(repr((CMAKE_LISTS, fmpy.__version__, sys.platform,
+                        platform.machine())).encode())
+    return user_cache() / f"me-driver-{digest.hexdigest()[:16]}"
 
 
 def _headers() -> list[Path]:
@@ -57,10 +71,9 @@ def library_path() -> Path:
 
 
 def ensure_driver() -> Path:
-    """The driver library, built if it is missing or older than its source or headers."""
+    """The driver library from the user cache, built there first if these sources have none."""
     library = library_path()
-    newest = max(p.stat().st_mtime for p in (*SOURCES, *_headers()))
-    if library.is_file() and library.stat().st_mtime >= newest:
+    if library.is_file():
         return library
     return build_driver(library)
 
@@ -107,7 +120,12 @@ def build_driver(target: Path) -> Path:
         if built is None:
             raise PlantError(f"building the Model Exchange driver made no {target.name} in "
                              f"{build}: report this with your platform and CMake version")
-        target.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise PlantError(f"cannot write the driver cache {target.parent}: "
+                             f"{e.strerror or e}; set XDG_CACHE_HOME to a folder you can "
+                             "write to") from None
         partial = target.with_name(f"{target.name}.{os.getpid()}.tmp")
         shutil.copy2(built, partial)
         os.replace(partial, target)  # one rename: another process sees all of it or none

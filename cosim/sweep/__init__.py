@@ -10,9 +10,19 @@ per worker, reset between runs), `journal` (finished rows, for --resume), `table
 CSV), `figures`, and `cli` (`maglev-cosim sweep`).
 """
 
-from cosim.sweep.cases import Case, expand
-from cosim.sweep.config import Factor, SweepConfig, load_config, parse_config
-from cosim.sweep.runner import SweepResult, run_sweep
+import importlib
 
-__all__ = ["Case", "Factor", "SweepConfig", "SweepResult", "expand", "load_config",
-           "parse_config", "run_sweep"]
+# imported on first use of a name: the command line imports cosim.sweep.cli for every command,
+# and the runner brings pyarrow
+_NAMES = {"Case": "cases", "expand": "cases", "Factor": "config", "SweepConfig": "config",
+          "load_config": "config", "parse_config": "config", "SweepResult": "runner",
+          "run_sweep": "runner"}
+
+
+def __getattr__(name: str):
+    if name in _NAMES:
+        return getattr(importlib.import_module(f"cosim.sweep.{_NAMES[name]}"), name)
+    raise AttributeError(f"module 'cosim.sweep' has no attribute {name!r}")
+
+
+__all__ = sorted(_NAMES)

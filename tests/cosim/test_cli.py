@@ -93,3 +93,22 @@ def test_record_every_thins_the_file_and_never_a_metric(fmus, tmp_path):
     full, thin = summaries["1"], summaries["100000"]
     assert {k: v for k, v in full.items() if k != "options"} == {
         k: v for k, v in thin.items() if k != "options"}
+
+
+def test_version_is_the_distributions():
+    from importlib.metadata import version
+
+    done = cli("--version")
+    assert done.returncode == 0 and done.stdout == f"maglev-cosim {version('maglev-cosim')}\n"
+
+
+@pytest.mark.parametrize("command", ["run", "reproduce", "check-plant", "build-fmu"])
+def test_every_option_that_takes_a_value_says_its_default(command):
+    import argparse
+
+    from cosim.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    silent = [a.option_strings[0] for a in sub.choices[command]._actions
+              if a.option_strings and a.nargs != 0 and "default" not in (a.help or "")]
+    assert silent == []

@@ -228,7 +228,7 @@ def copy_sources(tmp_path, monkeypatch) -> list[Path]:
 
     copies = [Path(shutil.copy2(p, tmp_path / p.name)) for p in me_build.SOURCES]
     monkeypatch.setattr(me_build, "SOURCES", tuple(copies))
-    monkeypatch.setattr(me_build, "cache_dir", lambda: tmp_path / "cache")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     return copies
 
 
@@ -239,11 +239,16 @@ def test_the_driver_is_built_once_and_rebuilt_when_its_source_changes(tmp_path, 
     sources = copy_sources(tmp_path, monkeypatch)
     source = sources[1]  # me_driver.c
     library = me_build.ensure_driver()
+    assert library.is_relative_to(tmp_path / "cache" / "maglev-cosim")  # the user cache
     built = library.stat().st_mtime_ns
     assert me_build.ensure_driver() == library and library.stat().st_mtime_ns == built
     later = library.stat().st_mtime + 10
-    os.utime(source, (later, later))  # any of the sources: here me_driver.c
-    assert me_build.ensure_driver().stat().st_mtime_ns > built
+    os.utime(source, (later, later))  # touched, not changed: the same build
+    assert me_build.ensure_driver() == library and library.stat().st_mtime_ns == built
+    source.write_text(source.read_text() + "\n/* changed */\n")
+    rebuilt = me_build.ensure_driver()
+    assert rebuilt != library and rebuilt.is_file()
+    assert library.stat().st_mtime_ns == built  # a process that loaded it keeps its file
 
 
 def test_a_driver_that_does_not_compile_is_a_plant_error(tmp_path, monkeypatch):

@@ -1,0 +1,66 @@
+"""result.csv is the text fmpy.util.write_csv writes, to the last character, and fmpy reads it."""
+
+import numpy as np
+import pytest
+from fmpy.util import read_csv, write_csv
+
+from cosim import run
+from cosim.output import CSV_CHUNK_ROWS, write_result_csv
+
+# values whose text a formatter gets wrong first: signed zero, non-finite, the switch between
+# positional and exponent notation (1e-4 / 1e-5, 1e15 / 1e16), the extremes, 17 digits
+SPECIAL = [0.0, -0.0, np.nan, np.inf, -np.inf, 1e-4, 1e-5, 9.999999999999999e-05, 1e15, 1e16,
+           1.2345678901234567e16, 5e-324, 2.2250738585072014e-308, 1.7976931348623157e308,
+           0.1, 1 / 3, -2.5e-300, 123456789.0, 1e22, 1e23]
+
+
+def _fmpy_text(path, columns, data) -> str:
+    table = np.rec.fromarrays(data.T, names=list(columns)) if len(data) else np.zeros(
+        0, dtype=[(c, float) for c in columns])
+    write_csv(path, table)
+    return path.read_text()
+
+
+@pytest.fixture(scope="module")
+def trajectory():
+    """A real run's rows (0.2 s of the track scenario), with the special values appended."""
+    traj = run(stop_s=0.2).trajectory
+    data = traj.data.copy()
+    special = np.tile(np.array(SPECIAL), (len(traj.columns), 1)).T  # every column sees each
+    return traj.columns, np.vstack([data, special, -special])
+
+
+def test_text_equals_fmpys_writer_to_the_last_character(trajectory, tmp_path):
+    columns, data = trajectory
+    write_result_csv(tmp_path / "ours.csv", columns, data)
+    assert (tmp_path / "ours.csv").read_text() == _fmpy_text(tmp_path / "fmpy.csv", columns, data)
+
+
+def test_random_doubles_over_the_whole_range_and_across_chunks(tmp_path):
+    """Random bit patterns (every exponent, subnormals, NaNs), more rows than one chunk."""
+    bits = np.random.default_rng(7).integers(0, 2**64, size=(CSV_CHUNK_ROWS + 5, 3),
+                                             dtype=np.uint64)
+    data = bits.view(np.float64)
+    data[:, 0] = np.arange(len(data)) * 1e-3  # time first, as in a run
+    columns = ("time", "a", "b")
+    write_result_csv(tmp_path / "ours.csv", columns, data)
+    assert (tmp_path / "ours.csv").read_text() == _fmpy_text(tmp_path / "fmpy.csv", columns, data)
+
+
+def test_fmpy_reads_it_back_bit_for_bit(trajectory, tmp_path):
+    columns, data = trajectory
+    write_result_csv(tmp_path / "result.csv", columns, data)
+    back = read_csv(tmp_path / "result.csv")
+    assert back.dtype.names == tuple(columns)
+    got = np.column_stack([back[c] for c in columns])
+    assert np.array_equal(got.view(np.uint64)[~np.isnan(got)],
+                          data.view(np.uint64)[~np.isnan(data)])  # -0.0 stays -0.0
+    assert np.array_equal(np.isnan(got), np.isnan(data))
+
+
+def test_no_rows_is_the_header_alone(tmp_path):
+    columns = ("time", "gap")
+    write_result_csv(tmp_path / "ours.csv", columns, np.zeros((0, 2)))
+    assert (tmp_path / "ours.csv").read_text() == '"time","gap"\n'
+    assert (tmp_path / "ours.csv").read_text() == _fmpy_text(tmp_path / "fmpy.csv", columns,
+                                                             np.zeros((0, 2)))

@@ -1,0 +1,72 @@
+"""A command imports what it needs: python-control, scipy, matplotlib, pyarrow and dask cost
+0.1-1 s each to import, more than most commands take (README, "Performance").
+
+Each command runs in a fresh interpreter, which reports at exit which of them it imported.
+"""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+HEAVY = ("control", "scipy", "matplotlib", "pyarrow", "dask", "distributed")
+
+REPORT = """
+import atexit, json, sys
+heavy = {heavy!r}
+atexit.register(lambda: print(json.dumps(sorted(
+    {{m.split('.')[0] for m in sys.modules if m.split('.')[0] in heavy}})), file=sys.stderr))
+from cosim.cli import main
+sys.exit(main({argv!r}))
+"""
+
+
+def imported(argv: list[str], cwd: Path) -> tuple[set[str], subprocess.CompletedProcess]:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, "-c", REPORT.format(heavy=HEAVY, argv=argv)],
+                          capture_output=True, text=True, cwd=cwd, env=env, timeout=300)
+    return set(json.loads(done.stderr.strip().splitlines()[-1])), done
+
+
+def test_importing_the_cli_imports_none_of_them(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    code = f"import cosim.cli, sys; print(sorted(m for m in sys.modules if m in {HEAVY!r}))"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=env, cwd=tmp_path, check=True)
+    assert done.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["run", "--help"], ["sweep", "--help"],
+                                  ["--version"]])
+def test_help_imports_none_of_them(argv, tmp_path):
+    modules, done = imported(argv, tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert modules == set()
+
+
+def test_check_plant_and_build_fmu_import_none_of_them(fmus, tmp_path):
+    modules, done = imported(["check-plant", str(fmus.fmi2)], tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert modules == set()
+    modules, done = imported(["build-fmu", "--out", str(tmp_path / "built")], tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert modules == set()
+    assert (tmp_path / "built" / fmus.fmi2.name).is_file()
+
+
+def test_a_run_without_figures_imports_scipy_alone(fmus, tmp_path):
+    modules, done = imported(["run", "--stop", "0.2", "--no-plot", "--out",
+                              str(tmp_path / "run")], tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert modules == {"scipy"}  # the LQR's Riccati equation and the observer's expm
+
+
+def test_a_regress_case_without_report_imports_none_of_them(fmus, tmp_path):
+    modules, done = imported(["regress", "--case", "plant-steps-cs-fmi2", "--reference",
+                              str(ROOT / "tests" / "reference")], tmp_path)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert modules == set()

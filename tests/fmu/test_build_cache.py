@@ -1,0 +1,47 @@
+"""Built FMUs live in the per-user cache, keyed by what they are built from, and concurrent
+builds of the same entry are safe."""
+
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+from fmu import builder
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_the_cache_follows_xdg_cache_home(monkeypatch, tmp_path):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert builder.user_cache() == tmp_path / "maglev-cosim"
+    monkeypatch.setenv("XDG_CACHE_HOME", "relative/dir")  # XDG: a relative path is ignored
+    assert builder.user_cache() == Path.home() / ".cache" / "maglev-cosim"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    assert builder.user_cache() == Path.home() / ".cache" / "maglev-cosim"
+
+
+def test_the_entry_is_named_by_the_sources_and_options(monkeypatch, tmp_path):
+    model = builder.plant_source()
+    key = builder._build_key(model, False, False)
+    assert key != builder._build_key(model, True, False)
+    assert key != builder._build_key(model, False, True)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert builder.cache_dir() == tmp_path / "maglev-cosim" / f"fmu-{key}"
+
+
+def test_two_processes_building_at_once_both_get_complete_fmus(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "XDG_CACHE_HOME": str(tmp_path)}
+    code = "import fmu; p = fmu.ensure_fmus(); print(p.fmi2); print(p.fmi3)"
+    procs = [subprocess.Popen([sys.executable, "-c", code], env=env, cwd=tmp_path,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    outputs = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outputs
+    assert outputs[0][0] == outputs[1][0]  # the same entry
+    for path in outputs[0][0].split():
+        assert Path(path).is_relative_to(tmp_path / "maglev-cosim")
+        with zipfile.ZipFile(path) as z:
+            assert z.testzip() is None and "modelDescription.xml" in z.namelist()
+    entries = list((tmp_path / "maglev-cosim").iterdir())
+    assert [e.name for e in entries] == [Path(outputs[0][0].split()[0]).parent.name]  # no debris
