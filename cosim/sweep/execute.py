@@ -102,7 +102,11 @@ class DaskPool:
 
     def __init__(self, address: str, fmu: Path, plant_map: Path | None = None,
                  timeout_s: float = 10.0) -> None:
-        from distributed import Client
+        try:
+            from distributed import Client
+        except ImportError:  # an optional extra (pyproject.toml): a local sweep needs no Dask
+            raise ConfigError("--scheduler needs Dask: pip install 'maglev-cosim[cluster]'"
+                              ) from None
 
         try:
             self.client = Client(address, timeout=f"{timeout_s}s", set_as_default=False)

@@ -70,3 +70,18 @@ def test_a_regress_case_without_report_imports_none_of_them(fmus, tmp_path):
                               str(ROOT / "tests" / "reference")], tmp_path)
     assert done.returncode == 0, done.stdout + done.stderr
     assert modules == set()
+
+
+def test_scheduler_without_dask_names_the_extra(tmp_path):
+    """Dask is the optional extra `cluster`: without it, --scheduler is one line naming it."""
+    code = ("import sys; sys.modules['distributed'] = None; sys.modules['dask'] = None\n"
+            "from cosim.cli import main\n"
+            f"sys.exit(main(['sweep', {str(ROOT / 'results/sweep-mass-speed/sweep.toml')!r}, "
+            f"'--scheduler', 'tcp://127.0.0.1:9', '--out', {str(tmp_path / 'out')!r}]))")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=tmp_path, env=env, timeout=300)
+    assert done.returncode == 2, done.stderr
+    assert "Traceback" not in done.stderr
+    assert done.stderr.splitlines()[-1] == ("maglev-cosim sweep: error: --scheduler needs "
+                                            "Dask: pip install 'maglev-cosim[cluster]'")
