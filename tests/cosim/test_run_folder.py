@@ -22,16 +22,16 @@ ROOT = Path(__file__).resolve().parents[2]
 FIGURES = ("gap.png", "voltage.png", "current.png", "velocity.png")
 OLD_SUMMARY = '{"status": "an earlier run"}\n'
 
-# `python -c INJECT run ...`: the CLI with fmpy's CSV writer cut off half-way by `signal`
+# `python -c INJECT run ...`: the CLI with the CSV writer cut off half-way by `signal`
 INJECT = """
 import os, signal, sys
 import cosim.output as output
-real = output.write_csv
-def write_csv(path, table):
-    real(path, table[: len(table) // 2])
+real = output.write_result_csv
+def write_result_csv(path, columns, data):
+    real(path, columns, data[: len(data) // 2])
     os.kill(os.getpid(), signal.{signal})
-    real(path, table)
-output.write_csv = write_csv
+    real(path, columns, data)
+output.write_result_csv = write_result_csv
 from cosim.cli import main
 sys.exit(main(sys.argv[1:]))
 """
