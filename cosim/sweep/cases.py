@@ -1,19 +1,52 @@
 """From a sweep configuration to its runs: grid × seeded samples, each a complete run spec.
 
-A run is identified by a hash of its factor values and of the base it modifies, so a resumed
-sweep recognises what it has already run, whatever order the runs finished in.
+A run's id names everything that determines its result, so that a resumed sweep reuses a
+journaled row only for the very same run (whatever order the runs finished in) and runs again
+exactly the runs that changed. The recipe (`run_id`):
+
+    identity = {"recipe": RECIPE,
+                "fmu": sha256 of the FMU file's bytes,
+                "plant_map": sha256 of the plant map file's bytes   (only with a map),
+                <key>: <value> for each key of the run's spec whose value differs from the
+                               spec of an empty config (the defaults)}
+    run_id   = the first 16 hex digits of sha256(json.dumps(identity, sort_keys=True))
+
+The spec is what the worker runs (`base_spec` with the factor values applied), so the same run
+written two ways (a factor `plant.Rc = [10.0]` or `[plant] Rc = 10.0`) has one id, and where the
+files live does not matter, only their content: a moved sweep folder resumes, an edited map or a
+rebuilt FMU runs again. Leaving out the values at their default keeps every id when an option
+with a default is added; changing a default changes what unset runs do, so it must come with a
+new RECIPE. The code of the master and the controllers is not part of the id: after upgrading
+maglev-cosim, run a sweep again with --overwrite.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import itertools
 import json
+import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from cosim.sweep.config import SweepConfig
+from cosim.errors import ConfigError
+from cosim.sweep.config import SweepConfig, parse_config
+
+RECIPE = 2  # 1 hashed the factor values and the base spec, without the plant's files
+
+# What one run costs, for the size of a sweep before it starts (README, "Performance"):
+# a reset FMI 2 Co-Simulation run takes 3.2 µs per 1 ms step (0.32 ms for 100 steps), Model
+# Exchange ≈ 131 µs per step (CVode restarts at every communication point); each run also
+# costs ≈ 1 ms beyond its steps (spec and row through the pipe, journaling: two workers finish
+# 1 400–1 750 runs of 51 steps per second, `maglev-cosim sweep` of 20 000 such runs).
+SECONDS_PER_STEP = {"cs": 3.2e-6, "me": 131e-6}
+SECONDS_PER_RUN = 1e-3
+# The parent holds each run's spec, factor values and journaled row: ≈ 4 KB per run (peak RSS
+# of run_sweep's process: 217 MB for 1 000 runs, 613 MB for 100 000).
+BYTES_PER_RUN = 4_000
 
 
 @dataclass(frozen=True)
@@ -24,6 +57,96 @@ class Case:
     run_id: str
     factors: dict
     spec: dict
+
+
+@dataclass(frozen=True)
+class SweepSize:
+    """What a sweep will cost, estimated from its config before any run list exists."""
+
+    runs: int
+    steps: int  # communication steps of the longest run (an upper bound for sampled times)
+    core_s: float  # estimated compute time over all runs [s of one core]
+    memory_bytes: int  # estimated memory of the run list and the table in the parent
+
+    def describe(self, workers: int | None = None) -> str:
+        wall = f", {duration_text(self.core_s / workers)} on {workers} workers" if workers else ""
+        return (f"{self.runs:,} runs of up to {self.steps:,} steps: about "
+                f"{duration_text(self.core_s)} of compute{wall}, and "
+                f"{bytes_text(self.memory_bytes)} of memory for the run list")
+
+
+def estimate(config: SweepConfig) -> SweepSize:
+    """The size of a sweep from its config alone (no sample is drawn, no run listed)."""
+    by_address = {f.address: f for f in config.factors}
+
+    def extremes(key: str) -> tuple[float, float]:
+        f = by_address.get(f"run.{key}")
+        if f is None:
+            return config.run[key], config.run[key]
+        if not f.sampled:
+            return min(f.values), max(f.values)
+        p = f.parameters  # a normal distribution: two standard deviations either side
+        return ((p["low"], p["high"]) if f.distribution == "uniform"
+                else (p["mean"] - 2 * p["std"], p["mean"] + 2 * p["std"]))
+
+    start, stop, step = extremes("start_s")[0], extremes("stop_s")[1], extremes("step_s")
+    step_s = step[0] if step[0] > 0 else step[1]
+    steps = math.ceil((stop - start) / step_s) + 1 if step_s > 0 and stop > start else 1
+    f = by_address.get("run.interface")
+    interfaces = f.values if f is not None else (config.run["interface"],)
+    per_run = steps * max(SECONDS_PER_STEP[i] for i in interfaces) + SECONDS_PER_RUN
+    return SweepSize(runs=config.size, steps=steps, core_s=config.size * per_run,
+                     memory_bytes=config.size * BYTES_PER_RUN)
+
+
+def duration_text(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 2 * 3600:
+        return f"{seconds / 60:.0f} min"
+    if seconds < 2 * 86400:
+        return f"{seconds / 3600:.1f} h"
+    return f"{seconds / 86400:,.0f} days"
+
+
+def bytes_text(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB", "TB"):
+        if n < 1000:
+            return f"{n:.0f} {unit}"
+        n /= 1000
+    return f"{n:,.0f} PB"
+
+
+def plant_files(config: SweepConfig) -> tuple[Path, Path | None]:
+    """The files every run reads: the FMU (run.plant, else the map's, else the project's own)
+    and the plant map (or None)."""
+    plant_map = Path(config.run["plant_map"]) if config.run["plant_map"] else None
+    if config.run["plant"] is not None:
+        fmu = Path(config.run["plant"])
+    elif plant_map is not None:
+        from cosim.plant_map import load_plant_map
+
+        fmu = load_plant_map(plant_map).fmu
+    else:
+        from fmu import ensure_fmus
+
+        fmu = ensure_fmus().fmi2
+    if not fmu.is_file():
+        named = f" (named by {plant_map.name})" if plant_map and not config.run["plant"] else ""
+        raise ConfigError(f"FMU {fmu}{named} does not exist: check the path")
+    return fmu, plant_map
+
+
+def file_digests(fmu: Path, plant_map: Path | None = None) -> dict[str, str]:
+    """The sha256 of each file a run reads, keyed as in the id recipe."""
+    def sha256(path: Path) -> str:
+        try:
+            with path.open("rb") as f:
+                return hashlib.file_digest(f, "sha256").hexdigest()
+        except OSError as e:
+            raise ConfigError(f"cannot read {path}: {e.strerror or e}") from e
+
+    return {"fmu": sha256(fmu)} | ({"plant_map": sha256(plant_map)} if plant_map else {})
 
 
 def samples(config: SweepConfig) -> list[dict[str, float]]:
@@ -41,29 +164,47 @@ def samples(config: SweepConfig) -> list[dict[str, float]]:
     return [{a: columns[a][i] for a in columns} for i in range(config.count)]
 
 
-def expand(config: SweepConfig) -> list[Case]:
-    """Every run of the sweep, in a fixed order: the grid (last factor fastest) × samples."""
+def expand(config: SweepConfig, digests: dict[str, str] | None = None) -> list[Case]:
+    """Every run of the sweep, in a fixed order: the grid (last factor fastest) × samples.
+
+    digests: the content hashes of the plant's files (`file_digests`); by default those of the
+    files the config names, read now.
+    """
+    if digests is None:
+        digests = file_digests(*plant_files(config))
     grid = config.grid
     base = base_spec(config)
-    fingerprint = json.dumps(base, sort_keys=True)
     drawn = samples(config)
     cases = []
     points = itertools.product(*(f.values for f in grid))
     for index, (point, sample) in enumerate(itertools.product(points, drawn)):
         values = {f.address: v for f, v in zip(grid, point, strict=True)} | sample
         ordered = {f.address: values[f.address] for f in config.factors}
-        digest = hashlib.sha256(
-            json.dumps([fingerprint, ordered], sort_keys=True).encode()).hexdigest()
-        cases.append(Case(index=index, run_id=digest[:16], factors=ordered,
-                          spec=apply(base, ordered)))
+        spec = apply(base, ordered)
+        cases.append(Case(index=index, run_id=run_id(spec, digests), factors=ordered,
+                          spec=spec))
     return cases
 
 
+def run_id(spec: dict, digests: dict[str, str]) -> str:
+    """The id of the run `spec` on the plant files with these content hashes (module doc)."""
+    defaults = _default_spec()
+    identity = {"recipe": RECIPE, **digests}
+    identity |= {k: v for k, v in spec.items() if k not in defaults or v != defaults[k]}
+    return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:16]
+
+
+@functools.cache
+def _default_spec() -> dict:
+    return base_spec(parse_config({}))
+
+
 def base_spec(config: SweepConfig) -> dict:
-    """The options of the base run, as the worker passes them to open_plant and run_on."""
+    """The options of the base run, as the worker passes them to open_plant and run_on (the
+    plant's files are not options: the worker is given them, and the id their content)."""
     c, r = config.controller, config.run
     return {
-        "interface": r["interface"], "rtol": r["rtol"], "plant_map": r["plant_map"],
+        "interface": r["interface"], "rtol": r["rtol"],
         "controller": c["name"], "observer_gain": c["observer_gain"],
         "integral_weight": c["integral_weight"], "voltage_limit": c["voltage_limit"],
         "redesign": c["redesign"],
