@@ -5,14 +5,16 @@
     result.table  # pyarrow.Table, one row per run
 
 The parts, in the order data flows: `config` (TOML → SweepConfig), `cases` (grid × samples →
-run specs with stable ids), `execute` + `worker` (local process pool or Dask; one FMU instance
-per worker, reset between runs), `journal` (finished rows, for --resume), `table` (Parquet and
-CSV), `figures`, and `cli` (`maglev-cosim sweep`).
+run specs with ids that name everything a run reads, and the size of a sweep), `execute` +
+`worker` (local worker processes or Dask; one FMU instance per worker, reset between runs),
+`journal` (finished rows, for --resume), `table` (Parquet and CSV), `figures`, `runner` (how a
+sweep starts and stops) and `cli` (`maglev-cosim sweep`).
 """
 
 from cosim.sweep.cases import Case, expand
 from cosim.sweep.config import Factor, SweepConfig, load_config, parse_config
-from cosim.sweep.runner import SweepResult, run_sweep
+from cosim.sweep.journal import SweepWarning
+from cosim.sweep.runner import SweepInterrupted, SweepResult, run_sweep
 
-__all__ = ["Case", "Factor", "SweepConfig", "SweepResult", "expand", "load_config",
-           "parse_config", "run_sweep"]
+__all__ = ["Case", "Factor", "SweepConfig", "SweepInterrupted", "SweepResult", "SweepWarning",
+           "expand", "load_config", "parse_config", "run_sweep"]

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.errors import ConfigError
+from cosim.master import MAX_STEPS
 from cosim.sweep.config import SweepConfig, parse_config
 
 RECIPE = 2  # 1 hashed the factor values and the base spec, without the plant's files
@@ -70,7 +71,7 @@ class SweepSize:
 
     def describe(self, workers: int | None = None) -> str:
         wall = f", {duration_text(self.core_s / workers)} on {workers} workers" if workers else ""
-        return (f"{self.runs:,} runs of up to {self.steps:,} steps: about "
+        return (f"{self.runs:,} run{'s' * (self.runs != 1)} of up to {self.steps:,} steps: about "
                 f"{duration_text(self.core_s)} of compute{wall}, and "
                 f"{bytes_text(self.memory_bytes)} of memory for the run list")
 
@@ -91,7 +92,9 @@ def estimate(config: SweepConfig) -> SweepSize:
 
     start, stop, step = extremes("start_s")[0], extremes("stop_s")[1], extremes("step_s")
     step_s = step[0] if step[0] > 0 else step[1]
-    steps = math.ceil((stop - start) / step_s) + 1 if step_s > 0 and stop > start else 1
+    span = (stop - start) / step_s if step_s > 0 and stop > start else 0.0
+    # a run of more than MAX_STEPS fails at once (cosim.master.grid_size)
+    steps = min(math.ceil(span), MAX_STEPS) + 1 if span < math.inf else MAX_STEPS + 1
     f = by_address.get("run.interface")
     interfaces = f.values if f is not None else (config.run["interface"],)
     per_run = steps * max(SECONDS_PER_STEP[i] for i in interfaces) + SECONDS_PER_RUN
@@ -100,6 +103,8 @@ def estimate(config: SweepConfig) -> SweepSize:
 
 
 def duration_text(seconds: float) -> str:
+    if seconds < 10:
+        return f"{seconds:.1f} s"
     if seconds < 120:
         return f"{seconds:.0f} s"
     if seconds < 2 * 3600:

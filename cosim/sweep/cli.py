@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from pathlib import Path
 
 from cosim.arguments import positive_int
@@ -34,21 +35,40 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--save-series", action="store_true",
                    help="also write each run's time series to series/<run_id>.parquet")
     p.add_argument("--no-plot", action="store_true", help="skip the figures")
+    p.add_argument("--yes", action="store_true",
+                   help="start a sweep estimated above an hour of compute or 1 GB of memory")
     p.set_defaults(command="sweep")
     return p
 
 
+def _warning_line(message, category, *_args, **_kwargs) -> None:
+    print(f"maglev-cosim sweep: warning: {message}", file=sys.stderr)
+
+
 def command(args: argparse.Namespace) -> int:
-    """Run the sweep; 0 when every run finished, 1 when some failed (their rows say why).
+    """Run the sweep; 0 when every run finished, 1 when some failed (their rows say why),
+    128 + the signal's number when SIGINT (130) or SIGTERM (143) stopped it.
 
     A CosimError (bad config, unreachable scheduler, lost worker) propagates for the main CLI
     to print as one line.
     """
-    from cosim.sweep.runner import run_sweep
+    from cosim.sweep.runner import SweepInterrupted, run_sweep
 
-    result = run_sweep(args.config, out_dir=args.out, workers=args.workers,
-                       scheduler=args.scheduler, resume=args.resume, overwrite=args.overwrite,
-                       save_series=args.save_series, plot=not args.no_plot)
+    try:
+        with warnings.catch_warnings():
+            warnings.showwarning = _warning_line
+            result = run_sweep(args.config, out_dir=args.out, workers=args.workers,
+                               scheduler=args.scheduler, resume=args.resume,
+                               overwrite=args.overwrite, save_series=args.save_series,
+                               plot=not args.no_plot, yes=args.yes)
+    except SweepInterrupted as e:
+        if e.out_dir is None:
+            print(f"maglev-cosim sweep: stopped by {e}, before any run", file=sys.stderr)
+        else:
+            print(f"maglev-cosim sweep: stopped by {e}: {e.finished} of {e.total} runs are "
+                  f"finished, in {e.out_dir / 'sweep.csv'}; re-run with --resume to run the "
+                  "rest", file=sys.stderr)
+        return e.exit_status
     passed = sum(result.table.column("table_ii_pass").to_pylist())
     print(f"{result.table.num_rows} runs ({result.ran} run now, {result.resumed} from the "
           f"journal): {passed} meet Table II, {result.failed} failed")

@@ -2,7 +2,7 @@
 
 | column                   | meaning                                                    |
 |--------------------------|------------------------------------------------------------|
-| case, run_id             | position in the sweep, stable hash of the factor values    |
+| case, run_id             | position in the sweep, hash of all that determines the run |
 | <section>.<key>          | each factor's value (e.g. `scenario.mass_kg`, `plant.Rc`)  |
 | peak_gap_dev_m, ...      | every metric of summary.json (SI units, see cosim.metrics) |
 | actuator_limited_steps   | steps at the voltage limit                                 |
@@ -23,12 +23,37 @@ import pyarrow as pa
 import pyarrow.csv
 import pyarrow.parquet as pq
 
+from cosim.errors import CosimError
 from cosim.master import COLUMNS
 
 METRICS = ("peak_gap_dev_m", "peak_u_coil_V", "settling_time_s", "steady_state_error_m",
            "rms_gap_dev_m", "rms_accel_m_s2")
 CHECKS = ("peak_gap_dev_m", "peak_u_coil_V", "settling_time_s", "steady_state_error_m")
 _ARROW = {str: pa.string(), bool: pa.bool_(), int: pa.int64(), float: pa.float64()}
+# what a worker puts in a row, with its type: a journaled row must have all of them
+RESULTS: dict[str, type] = ({m: float for m in METRICS} | {"actuator_limited_steps": int}
+                            | {f"pass.{c}": bool for c in CHECKS}
+                            | {"table_ii_pass": bool, "status": str, "error": str,
+                               "wall_s": float})
+
+
+class WriteError(CosimError):
+    """A table or series file could not be written (disk full, file too large, no access)."""
+
+
+def result_problem(row: dict) -> str | None:
+    """Why a journaled row cannot be a row of the table (a result missing or of the wrong
+    type), or None when it can."""
+    for name, kind in RESULTS.items():
+        value = row.get(name)
+        if kind is float:
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+        else:
+            ok = isinstance(value, kind) and (kind is bool or not isinstance(value, bool))
+        if not ok:
+            return (f"no {name}" if name not in row
+                    else f"{name} is {value!r}, not a {kind.__name__}")
+    return None
 
 
 def schema(factors) -> pa.Schema:
@@ -52,15 +77,34 @@ def to_table(rows: list[dict], factors) -> pa.Table:
 
 
 def _atomic(path: Path, write) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    os.chmod(tmp, 0o644)
+    """Write through a temporary file beside `path`, then rename: a reader (or a killed
+    sweep) sees the old file or the new one, never half of one. The temporary files are named
+    `.<name>.*.tmp` (TEMPORARY), for a later sweep to remove what a killed one left."""
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        os.close(fd)
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; results are meant to be shared
+    except OSError as e:
+        raise _write_error(path, e) from e
     try:
         write(tmp)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         Path(tmp).unlink(missing_ok=True)
+        if isinstance(e, OSError):
+            raise _write_error(path, e) from e
         raise
+
+
+TEMPORARY = ".*.tmp"
+
+
+def _write_error(path: Path, e: OSError) -> WriteError:
+    # pyarrow's OSError carries the errno with a message of its own around the system's
+    reason = os.strerror(e.errno) if e.errno else e.strerror or str(e)
+    return WriteError(f"cannot write {path}: {reason}; the journal keeps every "
+                      "finished run: make room (or allow writing) and re-run with --resume to "
+                      "write the table")
 
 
 def write_table(table: pa.Table, out_dir: Path) -> list[Path]:

@@ -3,14 +3,22 @@
 `run_case` turns one run spec into one table row; it never raises for a run that fails (an FMU
 error, contact with the rail, a bad option value): the row carries the reason instead.
 The same function serves the local process pool and Dask workers, so both give the same rows.
+
+A local worker process runs `serve`: it answers the requests its parent sends down its pipe,
+ignores Ctrl-C (the parent decides when the sweep stops), cleans up on SIGTERM, and dies with
+its parent however that parent ends (`exit_with_parent`).
 """
 
 from __future__ import annotations
 
 import atexit
+import ctypes
 import hashlib
 import math
+import os
 import shutil
+import signal
+import sys
 import tempfile
 import threading
 import time
@@ -153,8 +161,69 @@ def run_remote(files: PlantFiles, spec: dict,
     return run_case(fmu, spec, plant_map, with_series)
 
 
-def warm_up(fmu: Path, spec: dict, plant_map: Path | None = None) -> float:
+def warm_up(fmu: Path, spec: dict, plant_map: Path | None = None) -> int:
     """Open this worker's plant ahead of the runs (benchmarks time the runs alone)."""
-    time.sleep(0.2)  # keep this worker busy so that the next warm-up lands on another one
     _plant(fmu, spec, plant_map)
-    return time.perf_counter()
+    return os.getpid()
+
+
+# What a local worker does for each request its parent sends: (name, arguments).
+REQUESTS = {"batch": run_batch, "warm_up": warm_up}
+PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
+PARENT_POLL_S = 0.5  # where the kernel cannot signal a parent's death, how often to look
+
+
+def serve(conn, parent_pid: int) -> None:
+    """The loop of a local worker process: answer each request on `conn` with ("ok", value)
+    or ("error", exception) until the parent says "stop" or closes its end."""
+    exit_with_parent(parent_pid)
+    # Ctrl-C reaches the whole process group; the parent started this process with SIGINT
+    # blocked (execute._sigint_blocked) until it is ignored here.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    # The parent stops a sweep with SIGTERM: exit through Python, so that atexit closes the
+    # FMU instances and deletes their extracted files.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    while True:
+        try:
+            name, args = conn.recv()
+        except (EOFError, OSError):  # the parent is gone
+            return
+        if name == "stop":
+            return
+        try:
+            reply = ("ok", REQUESTS[name](*args))
+        except Exception as e:  # noqa: BLE001 - the parent raises it; run_case rows never do
+            reply = ("error", e)
+        try:
+            conn.send(reply)
+        except OSError:  # the parent is gone
+            return
+
+
+def exit_with_parent(parent_pid: int) -> None:
+    """Make this process end when its parent does, even by kill -9, so that no worker (and no
+    multiprocessing resource tracker, which exits once the last process holding its pipe is
+    gone) outlives a sweep. On Linux the kernel sends SIGKILL (prctl PR_SET_PDEATHSIG);
+    elsewhere a thread looks at the parent's pid every PARENT_POLL_S."""
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0:
+            if os.getppid() != parent_pid:  # the parent died before prctl took effect
+                os._exit(1)
+            return
+    watch_parent(parent_pid)
+
+
+def watch_parent(parent_pid: int, every_s: float = PARENT_POLL_S) -> threading.Thread:
+    """A daemon thread that ends this process (at once, without cleanup) when its parent's pid
+    is no longer `parent_pid`: an orphan is adopted by another process."""
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(every_s)
+        os._exit(1)
+
+    thread = threading.Thread(target=watch, name="exit-with-parent", daemon=True)
+    thread.start()
+    return thread

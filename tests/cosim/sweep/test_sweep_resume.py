@@ -1,5 +1,6 @@
 """An interrupted sweep keeps its finished rows; --resume runs only the missing ones."""
 
+import pyarrow.parquet as pq
 import pytest
 
 from cosim.errors import ConfigError
@@ -23,7 +24,8 @@ def test_interrupted_sweep_resumes_with_only_the_missing_runs(small_config, tmp_
     monkeypatch.undo()
     kept = Journal(out).read()
     assert len(kept) == 3  # every finished row, and only those
-    assert (out / "sweep.parquet").exists()  # the partial table is written on the way out
+    # the partial table is written on the way out, and it is the journal's rows
+    assert set(pq.read_table(out / "sweep.parquet").column("run_id").to_pylist()) == set(kept)
     # A line cut short by the interruption must not cost the rows before it.
     with (out / "journal.jsonl").open("a") as f:
         f.write('{"run_id": "half a line')
@@ -95,6 +97,8 @@ def test_a_killed_worker_keeps_the_finished_rows_and_resume_completes(tmp_path):
     assert sweep.returncode == 2 and "Traceback" not in stderr
     assert "worker process died" in stderr and "--resume" in stderr
     assert 2 <= len(kept) < 16  # the rows finished before the kill, and not the lost ones
+    # The failed sweep's table is its journal, not an empty table.
+    assert set(pq.read_table(out / "sweep.parquet").column("run_id").to_pylist()) == set(kept)
     resumed = subprocess.run(command + ["--resume"], capture_output=True, text=True,
                              timeout=300)
     assert resumed.returncode == 0, resumed.stderr
