@@ -43,7 +43,14 @@ from cosim.sweep.execute import (
 )
 from cosim.sweep.journal import Journal, SweepWarning, folder_lock
 from cosim.sweep.progress import Progress
-from cosim.sweep.table import RESULTS, result_problem, to_table, write_series, write_table
+from cosim.sweep.table import (
+    RESULTS,
+    leftovers,
+    result_problem,
+    to_table,
+    write_series,
+    write_table,
+)
 
 LIMIT_CORE_S = 3600.0  # an hour of one core: ~1 h of waiting on a laptop's two cores
 LIMIT_MEMORY_BYTES = 1e9  # 250 000 runs (cases.BYTES_PER_RUN)
@@ -265,11 +272,9 @@ def _snapshot(fmu: Path, plant_map: Path | None) -> Iterator[tuple[Path, Path | 
 
 
 def _remove_leftovers(out: Path) -> None:
-    """Temporary files of a sweep killed while it wrote its table or a series (their names
-    come from table._atomic); the folder lock says no other sweep is writing them now."""
-    for pattern in (".sweep.parquet.*.tmp", ".sweep.csv.*.tmp", "series/.*.parquet.*.tmp"):
-        for path in out.glob(pattern):
-            path.unlink(missing_ok=True)
+    """What a sweep killed mid-write left; the folder lock says no other sweep writes now."""
+    for path in leftovers(out):
+        path.unlink(missing_ok=True)
 
 
 def _series_path(out: Path, run_id: str) -> Path:

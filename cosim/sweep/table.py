@@ -78,8 +78,8 @@ def to_table(rows: list[dict], factors) -> pa.Table:
 
 def _atomic(path: Path, write) -> None:
     """Write through a temporary file beside `path`, then rename: a reader (or a killed
-    sweep) sees the old file or the new one, never half of one. The temporary files are named
-    `.<name>.*.tmp` (TEMPORARY), for a later sweep to remove what a killed one left."""
+    sweep) sees the old file or the new one, never half of one. The temporary file is named
+    `.<name>.*.tmp`, for a later sweep to remove what a killed one left (`leftovers`)."""
     try:
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
         os.close(fd)
@@ -96,15 +96,17 @@ def _atomic(path: Path, write) -> None:
         raise
 
 
-TEMPORARY = ".*.tmp"
-
-
 def _write_error(path: Path, e: OSError) -> WriteError:
     # pyarrow's OSError carries the errno with a message of its own around the system's
     reason = os.strerror(e.errno) if e.errno else e.strerror or str(e)
-    return WriteError(f"cannot write {path}: {reason}; the journal keeps every "
-                      "finished run: make room (or allow writing) and re-run with --resume to "
-                      "write the table")
+    return WriteError(f"cannot write {path}: {reason}; the journal keeps every finished run: "
+                      "make room (or allow writing) and re-run with --resume")
+
+
+def leftovers(out_dir: Path) -> list[Path]:
+    """The temporary files of a sweep killed while it wrote its table or a series."""
+    return [path for pattern in (".sweep.parquet.*.tmp", ".sweep.csv.*.tmp",
+                                 "series/.*.parquet.*.tmp") for path in out_dir.glob(pattern)]
 
 
 def write_table(table: pa.Table, out_dir: Path) -> list[Path]:
