@@ -70,24 +70,37 @@ def start(tmp_path: Path, workers: int = 2) -> tuple[subprocess.Popen, Path]:
     config, out = tmp_path / "sweep.toml", tmp_path / "out"
     config.write_text(MANY)
     env = os.environ | {"PYTHONPATH": str(ROOT)}
-    sweep = subprocess.Popen(
-        [sys.executable, "-m", "cosim", "sweep", str(config), "--out", str(out),
-         "--workers", str(workers), "--no-plot"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path,
-        start_new_session=True)  # its own process group, as a shell gives a job
+    # Output to files, not pipes: a worker left behind would hold a pipe open.
+    with (tmp_path / "stderr.txt").open("w") as err:
+        sweep = subprocess.Popen(
+            [sys.executable, "-m", "cosim", "sweep", str(config), "--out", str(out),
+             "--workers", str(workers), "--no-plot"],
+            stdout=subprocess.DEVNULL, stderr=err, env=env, cwd=tmp_path,
+            start_new_session=True)  # its own process group, as a shell gives a job
     journal = out / "journal.jsonl"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and sweep.poll() is None:
         if journal.exists() and journal.stat().st_size > 0:
             break
         time.sleep(0.02)
-    assert sweep.poll() is None, sweep.communicate()
+    assert sweep.poll() is None, (tmp_path / "stderr.txt").read_text()
     return sweep, out
+
+
+@pytest.fixture
+def leftovers():
+    """Processes a test found; any still running at its end (a failed test) are killed."""
+    found: set[int] = set()
+    yield found
+    for pid in found:
+        if alive(pid):
+            os.kill(pid, signal.SIGKILL)
 
 
 def check_stopped(sweep: subprocess.Popen, out: Path, status: int, name: str,
                   processes: set[int]) -> None:
-    _, stderr = sweep.communicate(timeout=60)  # generous: it takes well under a second
+    sweep.wait(timeout=60)  # generous: it takes well under a second
+    stderr = (out.parent / "stderr.txt").read_text()
     assert sweep.returncode == status, stderr
     assert "Traceback" not in stderr
     assert f"stopped by {name}" in stderr and "--resume" in stderr
@@ -102,31 +115,29 @@ def check_stopped(sweep: subprocess.Popen, out: Path, status: int, name: str,
 
 
 def test_ctrl_c_stops_the_sweep_terminates_its_workers_and_writes_every_finished_row(
-        tmp_path, fmus):
+        tmp_path, fmus, leftovers):
     sweep, out = start(tmp_path)
-    processes = descendants(sweep.pid)
+    leftovers |= descendants(sweep.pid)
     os.killpg(sweep.pid, signal.SIGINT)  # Ctrl-C: the terminal signals the whole group
-    check_stopped(sweep, out, 130, "SIGINT", processes)
+    check_stopped(sweep, out, 130, "SIGINT", set(leftovers))
 
 
-def test_sigterm_stops_the_sweep_like_ctrl_c(tmp_path, fmus):
+def test_sigterm_stops_the_sweep_like_ctrl_c(tmp_path, fmus, leftovers):
     sweep, out = start(tmp_path)
-    processes = descendants(sweep.pid)
+    leftovers |= descendants(sweep.pid)
     os.kill(sweep.pid, signal.SIGTERM)  # `kill PID`: the sweep process alone
-    check_stopped(sweep, out, 143, "SIGTERM", processes)
+    check_stopped(sweep, out, 143, "SIGTERM", set(leftovers))
 
 
-def test_kill_9_of_the_sweep_takes_its_workers_and_resource_tracker_with_it(tmp_path, fmus):
+def test_kill_9_of_the_sweep_takes_its_workers_and_resource_tracker_with_it(tmp_path, fmus,
+                                                                           leftovers):
     sweep, out = start(tmp_path)
-    processes = descendants(sweep.pid)
+    leftovers |= descendants(sweep.pid)
     # two workers and the resource tracker that multiprocessing starts with them
-    assert len(processes) >= 3
+    assert len(leftovers) >= 3
     os.kill(sweep.pid, signal.SIGKILL)
-    sweep.communicate(timeout=60)
-    left = wait_gone(processes)
-    for pid in left:  # do not leave them to the next test
-        os.kill(pid, signal.SIGKILL)
-    assert not left, "orphaned processes of a killed sweep"
+    sweep.wait(timeout=60)
+    assert not wait_gone(leftovers), "orphaned processes of a killed sweep"
     assert len(Journal(out).read()) > 0  # what finished is kept for --resume
 
 
@@ -140,7 +151,7 @@ time.sleep(60)
 """
 
 
-def test_without_prctl_a_thread_ends_the_worker_when_its_parent_dies(tmp_path):
+def test_without_prctl_a_thread_ends_the_worker_when_its_parent_dies(tmp_path, leftovers):
     # The portable fallback of exit_with_parent (Linux uses the kernel's PR_SET_PDEATHSIG):
     # a middle process starts a watched child, then is killed.
     env = os.environ | {"PYTHONPATH": str(ROOT)}
@@ -149,13 +160,11 @@ def test_without_prctl_a_thread_ends_the_worker_when_its_parent_dies(tmp_path):
          f"subprocess.run([sys.executable, '-c', {WATCHED!r}])"],
         stdout=subprocess.PIPE, text=True, env=env)
     child = int(middle.stdout.readline())
+    leftovers.add(child)
     assert alive(child)
     middle.kill()
     middle.wait()
-    left = wait_gone({child})
-    for pid in left:
-        os.kill(pid, signal.SIGKILL)
-    assert not left
+    assert not wait_gone({child})
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
