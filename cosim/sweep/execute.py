@@ -261,6 +261,7 @@ class DaskPool:
                 if not batch:
                     time.sleep(POLL_S / 5)
                 for future in batch:
+                    checkpoint()  # a batch may be hundreds of runs
                     try:
                         row, series = future.result()
                     except Exception as e:  # KilledWorker after Dask's own retries

@@ -69,3 +69,30 @@ def test_dask_cluster_gives_the_same_table_as_local_processes(small_config, tmp_
     assert remote.table.select(results).equals(local.table.select(results))
     assert remote.table.num_rows == 8
     assert remote.failed == 2  # lqr with 1600 kg hits the rail, on both plant Rc samples
+
+
+def test_ctrl_c_stops_a_dask_sweep_with_the_table_of_its_finished_rows(tmp_path, cluster,
+                                                                       monkeypatch):
+    import signal
+
+    import pyarrow.parquet as pq
+
+    from cosim.sweep import SweepInterrupted
+    from cosim.sweep.journal import Journal
+
+    append = Journal.append
+
+    def ctrl_c_after_two(self, row):
+        append(self, row)
+        if len(self.read()) == 2:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(Journal, "append", ctrl_c_after_two)
+    config = {"run": {"stop_s": 0.05},
+              "factors": {"scenario.mass_kg": [1000.0 + i for i in range(400)]}}
+    with pytest.raises(SweepInterrupted) as stopped:
+        run_sweep(config, out_dir=tmp_path / "out", scheduler=cluster, plot=False,
+                  progress=None)
+    table = pq.read_table(tmp_path / "out" / "sweep.parquet")
+    assert 2 <= table.num_rows == stopped.value.finished < 400
+    assert set(table.column("run_id").to_pylist()) == set(Journal(tmp_path / "out").read())
