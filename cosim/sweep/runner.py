@@ -20,7 +20,6 @@ import os
 import shutil
 import signal
 import sys
-import tempfile
 import threading
 import warnings
 from collections.abc import Iterable, Iterator
@@ -177,7 +176,7 @@ def run_sweep(
                       "and each holds its own interpreter and FMU", SweepWarning, stacklevel=2)
     out = prepare_dir(Path(out_dir))
     with (_StopSignals() as stop, folder_lock(out),
-          _snapshot(*plant_files(cfg)) as (fmu, plant_map)):
+          _snapshot(*plant_files(cfg), out) as (fmu, plant_map)):
         _remove_leftovers(out)
         cases = expand(cfg, file_digests(fmu, plant_map))
         journal = Journal(out)
@@ -246,15 +245,18 @@ def _check_size(cfg: SweepConfig, workers: int | None, yes: bool) -> None:
                           "may take unconfirmed: pass --yes to start it")
 
 
+SNAPSHOT = ".plant-snapshot"
+
+
 @contextmanager
-def _snapshot(fmu: Path, plant_map: Path | None) -> Iterator[tuple[Path, Path | None]]:
-    """Copies of the plant's files, which the workers run and the ids hash: a file edited
-    while the sweep runs changes neither its runs nor their ids. Removed at the end."""
-    try:
-        folder = Path(tempfile.mkdtemp(prefix="maglev-sweep-"))
-    except OSError as e:
-        raise ConfigError(f"cannot make a temporary folder in {tempfile.gettempdir()} for a "
-                          f"copy of the plant's files: {e.strerror or e}") from e
+def _snapshot(fmu: Path, plant_map: Path | None,
+              out: Path) -> Iterator[tuple[Path, Path | None]]:
+    """Copies of the plant's files in out/SNAPSHOT, which the workers run and the ids hash: a
+    file edited while the sweep runs changes neither its runs nor their ids. Removed at the
+    end; a killed sweep's copy is replaced by the next sweep into the folder (which holds the
+    folder lock)."""
+    folder = out / SNAPSHOT
+    shutil.rmtree(folder, ignore_errors=True)
     try:
         copies = []
         for kind, path in (("fmu", fmu), ("map", plant_map)):
@@ -262,7 +264,7 @@ def _snapshot(fmu: Path, plant_map: Path | None) -> Iterator[tuple[Path, Path | 
                 copies.append(None)
                 continue
             try:
-                (folder / kind).mkdir()
+                (folder / kind).mkdir(parents=True)
                 copies.append(Path(shutil.copy(path, folder / kind / path.name)))
             except OSError as e:
                 raise ConfigError(f"cannot copy {path} to {folder}: {e.strerror or e}") from e

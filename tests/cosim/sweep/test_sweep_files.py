@@ -56,8 +56,12 @@ def test_leftovers_of_a_killed_write_are_removed_by_the_next_sweep(tmp_path, fmu
         path.write_bytes(b"half a file")
     mine = tmp_path / "notes.tmp"
     mine.write_text("not the sweep's")
+    copy = tmp_path / ".plant-snapshot" / "fmu" / "old.fmu"  # a killed sweep's plant copy
+    copy.parent.mkdir(parents=True)
+    copy.write_bytes(b"an older FMU")
     run_sweep(CONFIG, out_dir=tmp_path, workers=1, plot=False, progress=None)
     assert not any(p.exists() for p in leftovers) and mine.exists()
+    assert not (tmp_path / ".plant-snapshot").exists()
 
 
 def test_a_second_sweep_into_a_busy_folder_is_refused(tmp_path):
