@@ -5,9 +5,10 @@
     result.table  # pyarrow.Table, one row per run
 
 The parts, in the order data flows: `config` (TOML → SweepConfig), `cases` (grid × samples →
-run specs with stable ids), `execute` + `worker` (local process pool or Dask; one FMU instance
-per worker, reset between runs), `journal` (finished rows, for --resume), `table` (Parquet and
-CSV), `figures`, and `cli` (`maglev-cosim sweep`).
+run specs with ids that name everything a run reads, and the size of a sweep), `execute` +
+`worker` (local worker processes or Dask; one FMU instance per worker, reset between runs),
+`journal` (finished rows, for --resume), `table` (Parquet and CSV), `figures`, `runner` (how a
+sweep starts and stops) and `cli` (`maglev-cosim sweep`).
 """
 
 import importlib
@@ -16,7 +17,7 @@ import importlib
 # and the runner brings pyarrow
 _NAMES = {"Case": "cases", "expand": "cases", "Factor": "config", "SweepConfig": "config",
           "load_config": "config", "parse_config": "config", "SweepResult": "runner",
-          "run_sweep": "runner"}
+          "SweepInterrupted": "runner", "run_sweep": "runner", "SweepWarning": "journal"}
 
 
 def __getattr__(name: str):
