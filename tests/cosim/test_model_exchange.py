@@ -92,8 +92,7 @@ def test_cvode_bounce_times_to_its_accuracy(balls):
 
 def test_cvode_meets_the_me_reference_of_the_project_plant(monkeypatch, tmp_path):
     from cosim.plant import adapter
-    from cosim.regress.cases import CASES
-    from cosim.regress.runner import check_case
+    from cosim.regress.runner import check_case, own_suite
 
     opened = []
     original = adapter.FmuPlant.__init__
@@ -104,7 +103,7 @@ def test_cvode_meets_the_me_reference_of_the_project_plant(monkeypatch, tmp_path
         opened.append(self.integrator)
 
     monkeypatch.setattr(adapter.FmuPlant, "__init__", with_cvode)
-    check = check_case(CASES["dobc-track-me-fmi2"], ROOT / "tests" / "reference")
+    check = check_case(own_suite().cases["dobc-track-me-fmi2"], ROOT / "tests" / "reference")
     assert opened == ["cvode"] and check.passed, check.summary()
 
 
