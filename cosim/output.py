@@ -264,9 +264,9 @@ def _write_csv(result) -> Callable[[Path], None]:
 
 
 def _write_figure(result, name: str) -> Callable[[Path], None]:
-    from cosim.plots import run_figure, save
+    from cosim.plots import run_figure, save_run_figure
 
-    return lambda tmp: save(run_figure(result, name), tmp)
+    return lambda tmp: save_run_figure(run_figure(result, name), tmp)
 
 
 def write_run(result, out: str | os.PathLike | RunFolder, plot: bool = True) -> list[Path]:

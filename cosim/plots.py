@@ -29,17 +29,48 @@ def save(fig, path: Path) -> Path:
 
 
 def run_figure(result, name: str):
-    """The run's time series for figure `name` (one of RUN_FIGURE_NAMES), not yet saved."""
+    """The run's time series for figure `name` (one of RUN_FIGURE_NAMES), not yet saved.
+
+    Every run figure is drawn on one figure and axes, made once per process and kept: making
+    them (axes, ticks) anew was a fifth of the four figures' time. The caller saves it with
+    `save_run_figure`; its next call redraws it for another figure.
+    """
     column, label, scale = next((c, lab, s) for c, lab, s, n in RUN_FIGURES if n == name)
+    fig, ax, line = _run_canvas()
     traj = result.trajectory
     cfg = result.config
-    fig, ax = _pyplot().subplots(figsize=(7, 3.5))
-    ax.plot(traj["time"], traj[column] * scale)
-    ax.set_xlabel("time [s]")
+    line.set_data(traj["time"], traj[column] * scale)
+    ax.relim()
+    ax.autoscale_view()
     ax.set_ylabel(label)
     ax.set_title(f"{cfg['controller']} on scenario {cfg['scenario']['name']} ({cfg['interface']})")
-    ax.grid(True, alpha=0.3)
     return fig
+
+
+def save_run_figure(fig, path: Path) -> Path:
+    """Write a figure of `run_figure` as PNG (whatever the name ends with), keeping it open."""
+    fig.savefig(path, dpi=110, format="png")
+    return path
+
+
+# Fixed margins [figure fraction] instead of tight_layout, which measured half the figures'
+# time (it lays every text out once more, and leaves a layout engine that makes savefig draw
+# twice). The left one leaves room for the y label and tick labels of up to 8 characters
+# ("−0.00025"; the default formatter moves anything smaller into an offset or exponent).
+_RUN_MARGINS = {"left": 0.14, "right": 0.98, "bottom": 0.17, "top": 0.9}
+_canvas: list = []
+
+
+def _run_canvas():
+    """The one figure, axes and line that every run figure is drawn on."""
+    if not _canvas:
+        fig, ax = _pyplot().subplots(figsize=(7, 3.5))
+        (line,) = ax.plot([], [])
+        ax.set_xlabel("time [s]")
+        ax.grid(True, alpha=0.3)
+        fig.subplots_adjust(**_RUN_MARGINS)
+        _canvas.extend((fig, ax, line))
+    return _canvas
 
 
 def _pyplot():

@@ -1,0 +1,46 @@
+"""The run figures: drawn on one reused figure with fixed margins (cosim.plots)."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from cosim.plots import RUN_FIGURES, run_figure
+
+
+def _result(values: dict[str, np.ndarray]) -> SimpleNamespace:
+    time = np.linspace(0.0, 1.0, 5001)
+    return SimpleNamespace(trajectory={"time": time, **values},
+                           config={"controller": "dobc", "scenario": {"name": "track"},
+                                   "interface": "cs"})
+
+
+def _y_extent(fig):
+    """The y axis (tick labels and label) in figure pixels, as drawn."""
+    fig.canvas.draw()
+    return fig.axes[0].yaxis.get_tightbbox(fig.canvas.get_renderer())
+
+
+@pytest.mark.parametrize("peak", [2.5e-4, 0.7, 35.0, 9.0e5])
+def test_the_y_labels_stay_inside_the_figure(peak):
+    # the margins are fixed, not fitted: the widest labels the default formatter writes fit
+    t = np.linspace(0.0, 1.0, 5001)
+    result = _result({c: -peak / s * np.sin(7 * t) for c, _, s, _ in RUN_FIGURES})
+    for *_, name in RUN_FIGURES:
+        box = _y_extent(run_figure(result, name))
+        assert box.x0 >= 0, (peak, name, box)
+
+
+def test_a_reused_figure_shows_only_its_own_series():
+    t = np.linspace(0.0, 1.0, 5001)
+    big = {c: 100.0 / s * t for c, _, s, _ in RUN_FIGURES}
+    small = {c: 0.5 / s * t for c, _, s, _ in RUN_FIGURES}
+    (_, label, _, name), (*_, other) = RUN_FIGURES[0], RUN_FIGURES[1]
+    run_figure(_result(big), other)
+    fig = run_figure(_result(small), name)
+    ax = fig.axes[0]
+    assert len(ax.lines) == 1
+    assert ax.get_ylabel() == label
+    low, high = ax.get_ylim()
+    assert high < 1.0 and low > -0.1  # scaled to this series, not the previous one
+    assert np.array_equal(ax.lines[0].get_ydata(), small[RUN_FIGURES[0][0]] * RUN_FIGURES[0][2])
