@@ -158,6 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _run(args: argparse.Namespace) -> int:
     from cosim.output import RunFolder, write_run
+    from cosim.progress import terminal_progress
     from cosim.run import run
 
     _check_run_arguments(args)
@@ -168,14 +169,21 @@ def _run(args: argparse.Namespace) -> int:
     interrupted_writing = False
     # claimed before simulating: a folder in use or unwritable fails now, not after the run
     with RunFolder(out) as folder:
-        result = run(plant=args.plant, plant_map=args.plant_map, interface=args.interface,
-                     controller=args.controller, scenario=args.scenario, step_s=args.step,
-                     start_s=args.start, stop_s=args.stop,
-                     rtol=args.rtol, voltage_limit=args.voltage_limit,
-                     observer_gain=args.observer_gain, integral_weight=args.integral_weight,
-                     scenario_options=_scenario_options(args), isolate=args.isolate,
-                     timeout_s=args.timeout, record_every=args.record_every,
-                     event_tol_s=args.event_tol, integrator=args.integrator)
+        progress = terminal_progress(args.start, args.stop, args.step)
+        try:
+            result = run(plant=args.plant, plant_map=args.plant_map, interface=args.interface,
+                         controller=args.controller, scenario=args.scenario, step_s=args.step,
+                         start_s=args.start, stop_s=args.stop,
+                         rtol=args.rtol, voltage_limit=args.voltage_limit,
+                         observer_gain=args.observer_gain,
+                         integral_weight=args.integral_weight,
+                         scenario_options=_scenario_options(args), isolate=args.isolate,
+                         timeout_s=args.timeout, record_every=args.record_every,
+                         event_tol_s=args.event_tol, integrator=args.integrator,
+                         progress=progress)
+        finally:  # the summary, or an error, starts on a clean line
+            if progress is not None:
+                progress.close()
         try:
             write_run(result, folder, plot=not args.no_plot)
         except OutputError as e:  # the metrics are printed all the same

@@ -87,12 +87,16 @@ def simulate(
     plant: FmuPlant, controller: DiscreteController, scenario: Scenario,
     start_s: float, stop_s: float, step_s: float, plant_parameters: dict | None = None,
     record_every: int = 1, operating_point: OperatingPoint | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> Trajectory:
     """Run the closed loop; an FMU failure stops the run but keeps every row reached.
 
     record_every: keep every n-th communication point (t0, t0 + n·h, ...); the loop still
     steps at h. The recording is allocated before the loop, one row per kept point. The metrics
     (Trajectory.metrics) are those of every step reached, whatever is kept.
+
+    progress: called with the number of points reached, once when the loop starts and then once
+    per chunk of CHUNK_STEPS (cosim.progress), never inside a step.
     """
     record_every = check("record_every", record_every)
     # t_k = t0 + k·h is computed where needed (the same doubles as time_grid's): neither the
@@ -159,6 +163,8 @@ def simulate(
         y = plant.start(start_s, np.array([voltage_V, rail_at[0], mass_at[0]]),
                         plant_parameters)
         gap, current, velocity = y.tolist()
+        if progress is not None:
+            progress(0)
         for k in range(steps):
             if not (isfinite(gap) and isfinite(current) and isfinite(velocity)):
                 raise _non_finite(plant, start_s + step_s * k, (gap, current, velocity))
@@ -181,6 +187,8 @@ def simulate(
             if reached == k1:
                 flush(k0, k1)
                 k0, (k1, rail_at, mass_at) = k1, chunk(k1)
+                if progress is not None:
+                    progress(k0)
     except SimulationError as e:
         status, message = "error", str(e)
     except KeyboardInterrupt:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import inspect
 import math
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -174,6 +175,7 @@ def run_on(
     design_parameters: PlantParameters = PAPER,
     record_every: int = 1,
     operating_point: OperatingPoint | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> RunResult:
     """One closed loop on an open plant (which is started here; reset it between runs).
 
@@ -183,7 +185,8 @@ def run_on(
     plant_parameters: FMU start values for this run only (the plant is perturbed, the
     controller is not). model: the linear model to design from; default, the paper's analytic
     model at design_parameters. record_every: keep every n-th communication point (the loop
-    still steps at step_s, and the metrics are those of every step).
+    still steps at step_s, and the metrics are those of every step). progress: called with the
+    communication points reached, per chunk of steps (cosim.progress.Progress, say).
 
     Every option is checked by its rule in cosim.options: a bad one is a ConfigError naming it.
     """
@@ -201,6 +204,8 @@ def run_on(
                               ("operating_point", operating_point, OperatingPoint)):
         if not isinstance(value, kind) and not (value is None and name != "design_parameters"):
             raise ConfigError(f"{name} must be a {kind.__name__}, got {value!r}")
+    if progress is not None and not callable(progress):
+        raise ConfigError(f"progress must be a function of the steps reached, got {progress!r}")
     params = design_parameters
     sc = make_scenario(scenario, nominal_mass_kg=params.Ms, **(scenario_options or {}))
     if plant.interface.mass is None and sc.varies_mass(params.Ms):
@@ -227,7 +232,8 @@ def run_on(
         "record_every": o["record_every"],
     }
     traj = simulate(plant, ctrl, sc, start_s, stop_s, step_s, plant_parameters,
-                    record_every=o["record_every"], operating_point=operating_point)
+                    record_every=o["record_every"], operating_point=operating_point,
+                    progress=progress)
     metrics = traj.metrics
     checks = table_ii_checks(metrics, limits)
     if traj.status != "completed":
@@ -294,7 +300,7 @@ def run(
     located to event_tol_s; see cosim.plant.model_exchange).
     options: those of `run_on` (controller, scenario, step_s, stop_s, start_s, voltage_limit
     — clip |V_coil − Vo| to Table II's 3·Io·Rc —, observer_gain, integral_weight,
-    scenario_options, plant_parameters).
+    scenario_options, plant_parameters, progress).
     isolate / timeout_s: run the FMU in a child process (see open_plant); a map's
     [plant] isolate = true asks for it too.
     """
