@@ -236,8 +236,8 @@ def _events_line(events: list) -> str:
 def _reproduce(args: argparse.Namespace) -> int:
     from cosim.reproduce import reproduce
 
-    report = reproduce(args.out, interface=args.interface)
-    print(f"wrote {report}")
+    # each line as it happens: the six runs take a few seconds
+    reproduce(args.out, interface=args.interface, announce=lambda line: print(line, flush=True))
     return 0
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -26,28 +27,50 @@ PAPER_REPORTS = {
 }
 
 
-def reproduce(out_dir: Path, interface: str = "cs") -> Path:
-    """Run the six closed loops, write their folders, the figures and paper_comparison.md."""
+def reproduce(out_dir: Path, interface: str = "cs",
+              announce: Callable[[str], None] | None = None) -> Path:
+    """Run the six closed loops, write their folders, the figures and paper_comparison.md.
+
+    announce: given one line per thing done, as it is done (each case as it finishes, each
+    figure, the table), e.g. `print`. Returns the table's path.
+    """
+    say = announce or (lambda line: None)
     prepare_dir(out_dir)
     results: dict[tuple[str, str], RunResult] = {}
-    for scenario, controller in RUNS:
+    for i, (scenario, controller) in enumerate(RUNS, 1):
         r = run(interface=interface, controller=controller, scenario=scenario)
-        write_run(r, out_dir / f"run-{scenario}-{controller}", plot=False)
+        folder = out_dir / f"run-{scenario}-{controller}"
+        write_run(r, folder, plot=False)
         results[(scenario, controller)] = r
-    _fig2_track(out_dir)
-    _fig_pair(results, out_dir / "fig3_gap_voltage.png",
-              [("gap_dev", 1e3, "air gap deviation z_t − z [mm]"),
-               ("u_coil", 1.0, "coil voltage deviation u_coil [V]")])
-    _fig_pair(results, out_dir / "fig4_current_velocity.png",
-              [("current", 1.0, "coil current I [A]"),
-               ("velocity", 1.0, "magnet vertical velocity ż [m/s]")])
-    _fig5_load(results[("load", "dobc")], out_dir)
+        say(f"[{i}/{len(RUNS)}] {_case_line(r, scenario, controller)}: wrote {folder}/ "
+            f"({', '.join(p.name for p in r.files)})")
+    figures = (
+        lambda: _fig2_track(out_dir),
+        lambda: _fig_pair(results, out_dir / "fig3_gap_voltage.png",
+                          [("gap_dev", 1e3, "air gap deviation z_t − z [mm]"),
+                           ("u_coil", 1.0, "coil voltage deviation u_coil [V]")]),
+        lambda: _fig_pair(results, out_dir / "fig4_current_velocity.png",
+                          [("current", 1.0, "coil current I [A]"),
+                           ("velocity", 1.0, "magnet vertical velocity ż [m/s]")]),
+        lambda: _fig5_load(results[("load", "dobc")], out_dir),
+    )
+    for draw in figures:
+        say(f"wrote {draw()}")
     report = out_dir / "paper_comparison.md"
     report.write_text(_comparison_table(results))
+    say(f"wrote {report}")
     return report
 
 
-def _fig2_track(out_dir: Path) -> None:
+def _case_line(r: RunResult, scenario: str, controller: str) -> str:
+    """One case's outcome: its status and how many of Table II's checks it passes."""
+    passed = sum(check["pass"] for check in r.table_ii.values())
+    return (f"{LABELS[controller]} on {scenario}: {r.status}, peak gap deviation "
+            f"{r.metrics['peak_gap_dev_m'] * 1e3:.3f} mm, Table II {passed}/{len(r.table_ii)} "
+            f"pass")
+
+
+def _fig2_track(out_dir: Path) -> Path:
     sc = make_scenario("track", PAPER.Ms)
     t = np.linspace(0.0, 5.0, 2001)
     v = sc.track.rail_velocity(t)
@@ -62,10 +85,10 @@ def _fig2_track(out_dir: Path) -> None:
     axes[0].set_title("Fig. 2: track input, 15 m/s onto a 5 % gradient")
     for ax in axes:
         ax.grid(True, alpha=0.3)
-    save(fig, out_dir / "fig2_track_input.png")
+    return save(fig, out_dir / "fig2_track_input.png")
 
 
-def _fig_pair(results, path: Path, panels) -> None:
+def _fig_pair(results, path: Path, panels) -> Path:
     fig, axes = plt.subplots(len(panels), 1, figsize=(7.5, 6.5), sharex=True)
     for ax, (column, scale, label) in zip(axes, panels, strict=True):
         framed = []
@@ -85,17 +108,17 @@ def _fig_pair(results, path: Path, panels) -> None:
                       f"{lqr * 1e3:.0f} mm at 5 s)", fontsize=10)
     axes[0].legend(fontsize=8, ncol=3)
     axes[-1].set_xlabel("time [s]")
-    save(fig, path)
+    return save(fig, path)
 
 
-def _fig5_load(r: RunResult, out_dir: Path) -> None:
+def _fig5_load(r: RunResult, out_dir: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7, 3))
     ax.plot(r.trajectory["time"], r.trajectory["mass"])
     ax.set_xlabel("time [s]")
     ax.set_ylabel("suspended mass M [kg]")
     ax.set_title("Fig. 5: load variation")
     ax.grid(True, alpha=0.3)
-    save(fig, out_dir / "fig5_load.png")
+    return save(fig, out_dir / "fig5_load.png")
 
 
 def _fmt(key: str, value: float) -> str:
