@@ -76,17 +76,20 @@ def command(args: argparse.Namespace) -> int:
             prepare_dir(reference)
         for case in cases:
             u = update_case(case, reference)
-            print(f"{u.case}: {u.status} ({u.detail})")
+            print(f"{u.case}: {u.status} ({u.detail})", flush=True)
         where = "model folder(s)" if args.crosscheck is not None else "reference folder(s)"
         print(f"wrote {len(cases)} {where} under {reference}/")
         return 0
     if not reference.is_dir():
         raise ConfigError(f"reference folder {reference} does not exist: run from the "
                           "project root, pass --reference DIR, or create it with --update")
-    from cosim.regress.report import text_table, write_markdown
+    from cosim.regress.report import case_line, text_table, write_markdown
 
     mode = "loose" if args.loose else "strict"
-    checks = [check_case(case, reference, mode) for case in cases]
+    checks = []
+    for i, case in enumerate(cases, 1):  # each case as it finishes; the table once all have
+        checks.append(check_case(case, reference, mode))
+        print(f"[{i}/{len(cases)}] {case_line(checks[-1])}", flush=True)
     print(text_table(checks))
     if args.report is not None:
         written = write_markdown(checks, args.report)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.errors import CosimError
 from cosim.regress.atomic import (
     CannotWrite,
     Writer,
@@ -25,6 +26,24 @@ def _number(value: float) -> str:
     return "—" if math.isnan(value) else f"{value:.3g}"
 
 
+def _worst_time(s: SignalCheck) -> str:
+    """When the worst sample is, or "—" where there is none: the band test (loose mode) has
+    no worst sample, and a strict comparison that found no error anywhere has none either
+    (argmax of zeros would name the first sample). "—" is then the mark in both modes."""
+    return "—" if s.band_test or s.worst_error == 0 else _number(s.worst_time_s)
+
+
+def case_line(check: CaseCheck) -> str:
+    """One case's verdict in a line, printed as the case finishes (the table follows)."""
+    if check.passed:
+        return f"{check.case.title}: pass"
+    failing = [s.signal for s in check.comparison.failures]
+    what = (f"{len(check.problems)} problem(s)" if check.problems else
+            "the time grid" if check.comparison.grid_problem and not failing else
+            ", ".join(failing))
+    return f"{check.case.title}: FAIL ({what})"
+
+
 def rows(checks: list[CaseCheck]) -> list[tuple[str, ...]]:
     """One row per signal (and one per case-level problem)."""
     out = []
@@ -40,7 +59,7 @@ def rows(checks: list[CaseCheck]) -> list[tuple[str, ...]]:
             elif not s.passed:
                 verdict += f" from t = {s.first_fail_s:.6g} s"
             out.append((name, s.signal, _number(s.worst_error), _number(s.tolerance),
-                        _number(s.worst_time_s), verdict))
+                        _worst_time(s), verdict))
     return out
 
 
@@ -113,6 +132,7 @@ def _plot(check: CaseCheck, s: SignalCheck) -> Writer | None:
     result, reference = check.result, check.reference.data
     if s.signal not in result.dtype.names or s.signal not in reference.dtype.names:
         return None
+    unit = f"[{_unit(check, s.signal)}]"
 
     def write(png: Path) -> None:
         import matplotlib
@@ -128,7 +148,7 @@ def _plot(check: CaseCheck, s: SignalCheck) -> Writer | None:
         try:
             top.plot(reference["time"], reference[s.signal], "k-", lw=1.5, label="reference")
             top.plot(result["time"], result[s.signal], "C1--", lw=1, label="result")
-            top.set_ylabel(s.signal)
+            top.set_ylabel(f"{s.signal} {unit}")
             top.legend()
             top.set_title(f"{check.case.title}: {s.signal}")
             error = np.abs(res - ref)
@@ -139,7 +159,7 @@ def _plot(check: CaseCheck, s: SignalCheck) -> Writer | None:
                 bottom.semilogy(t, allowed, "k:", lw=1, label="tolerance")
                 bottom.set_ylim(bottom=0.01 * allowed.min())  # exact samples (error 0) not drawn
             bottom.set_xlabel("time [s]")
-            bottom.set_ylabel("|result − reference|")
+            bottom.set_ylabel(f"|result − reference| {unit}")
             bottom.legend()
             fig.tight_layout()
             fig.savefig(png, format="png", dpi=100)
@@ -147,3 +167,13 @@ def _plot(check: CaseCheck, s: SignalCheck) -> Writer | None:
             plt.close(fig)
 
     return write
+
+
+def _unit(check: CaseCheck, signal: str) -> str:
+    """The signal's unit as the case declares it (the FMU's, or the run's columns'); "1" for a
+    dimensionless one, as the reference folders' READMEs write it."""
+    try:
+        unit = check.case.units().get(signal, "")
+    except CosimError:  # a model description that cannot be read: the plot goes without
+        return "?"
+    return unit or "1"
