@@ -16,8 +16,13 @@ from fmpy import read_model_description
 from cosim.errors import PlantError
 from cosim.plant.archive import check_archive_safety
 from cosim.plant.load import library_problem
-from cosim.plant.roles import INPUT_ROLES, OUTPUT_ROLES, PlantInterface
+from cosim.plant.roles import INPUT_ROLES, OUTPUT_ROLES, PlantInterface, own_plant_interface
 from cosim.plant.units import role_conversion
+from fmu.parameters import PAPER
+
+# where a user is sent for an FMU with other names than the project's plant
+MAP_HINT = ("an FMU with other names needs a plant map: write one (README, section \"Using "
+            "your own plant FMU\") and pass it with --plant-map MAP.toml")
 
 
 @dataclass(frozen=True)
@@ -110,30 +115,47 @@ def inspect_plant(fmu: str | Path, interface: PlantInterface, kind: str) -> Plan
     variables = {v.name: v for v in md.modelVariables}
     units = {u.name: u for u in md.unitDefinitions}
     signals = {**interface.inputs(), **interface.outputs()}
+    # the project's own names, not a map's: a missing name means a map is needed, not fixed
+    own = _uses_own_names(interface)
+    fix = MAP_HINT if own else "check the plant map"
     for role in INPUT_ROLES + OUTPUT_ROLES:
         if role not in signals:
             continue
-        report.roles.append(_resolve(role, signals[role], variables, units, fmu.name))
+        report.roles.append(_resolve(role, signals[role], variables, units, fmu.name, fix))
+    if own and all(r.value_reference is None for r in report.roles):
+        # none of the plant's names: one cause, said once (not a line per role and parameter)
+        names = ", ".join(r.variable for r in report.roles)
+        report.problems.append(f"{fmu.name} has none of the project plant's variables "
+                               f"({names}): {MAP_HINT}")
+        return report
     report.problems += [r.problem for r in report.roles if r.problem]
     for name in interface.parameters:
         v = variables.get(name)
         if v is None:
-            report.problems.append(f"{fmu.name} has no parameter {name!r}: check the "
-                                   "[parameters] of the plant map")
+            report.problems.append(f"{fmu.name} has no parameter {name!r}: " + (
+                MAP_HINT if own else "check the [parameters] of the plant map"))
         elif v.causality not in ("parameter", "input"):
             report.problems.append(f"{fmu.name}: {name!r} is a {v.causality} variable, not a "
                                    "parameter, and cannot be given a start value")
     return report
 
 
-def _resolve(role: str, signal, variables: dict, units: dict, fmu_name: str) -> ResolvedRole:
+def _uses_own_names(interface: PlantInterface) -> bool:
+    """Whether `interface` names the project's plant's variables and parameters (whatever
+    their values): a run or check without a plant map."""
+    own = own_plant_interface(PAPER)
+    return ({**interface.inputs(), **interface.outputs()} == {**own.inputs(), **own.outputs()}
+            and set(interface.parameters) == set(own.parameters))
+
+
+def _resolve(role: str, signal, variables: dict, units: dict, fmu_name: str,
+             fix: str) -> ResolvedRole:
     v = variables.get(signal.name)
     if v is None:
         close = [n for n in variables if n.lower() == signal.name.lower()]
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         return ResolvedRole(role, signal.name, None, None, None, None, problem=(
-            f"{fmu_name} has no variable {signal.name!r} for the {role} role{hint}: "
-            "check the plant map"))
+            f"{fmu_name} has no variable {signal.name!r} for the {role} role{hint}: {fix}"))
     base = dict(role=role, variable=signal.name, value_reference=v.valueReference,
                 causality=v.causality, unit=declared_unit(v) or signal.unit, start=v.start)
     wanted = "input" if role in INPUT_ROLES else "output"
