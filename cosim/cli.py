@@ -181,15 +181,17 @@ def _run(args: argparse.Namespace) -> int:
                          timeout_s=args.timeout, record_every=args.record_every,
                          event_tol_s=args.event_tol, integrator=args.integrator,
                          progress=progress)
+            if progress is not None:
+                progress.note(f"writing {out}/ ...")
+            try:
+                write_run(result, folder, plot=not args.no_plot)
+            except OutputError as e:  # the metrics are printed all the same
+                write_error = e
+            except KeyboardInterrupt:
+                interrupted_writing = True
         finally:  # the summary, or an error, starts on a clean line
             if progress is not None:
                 progress.close()
-        try:
-            write_run(result, folder, plot=not args.no_plot)
-        except OutputError as e:  # the metrics are printed all the same
-            write_error = e
-        except KeyboardInterrupt:
-            interrupted_writing = True
     m = result.metrics
     checks = "; ".join(f"{k} {'pass' if c['pass'] else 'FAIL'}" for k, c in result.table_ii.items())
     print(f"{result.status}: peak gap deviation {m['peak_gap_dev_m'] * 1e3:.3f} mm, "

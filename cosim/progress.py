@@ -51,6 +51,13 @@ class Progress:
         self._stream.flush()
         self._drawn_at = now
 
+    def note(self, text: str) -> None:
+        """Replace the line by `text` (what the run does next, e.g. writing its files), if a
+        line is shown: a run long enough to show one writes a result.csv that takes a while."""
+        if self._drawn_at is not None:
+            self._stream.write(f"{_ERASE}{text}")
+            self._stream.flush()
+
     def close(self) -> None:
         """Erase the line (if one was drawn), so that what is printed next starts clean."""
         if self._drawn_at is not None:

@@ -37,6 +37,8 @@ def test_nothing_before_the_threshold_then_time_rate_and_time_left():
     clock.now += 0.01  # redrawn at most every _EVERY_S
     p(20_101)
     assert out.getvalue() == line
+    p.note("writing out/ ...")  # the files, after the loop, on the same line
+    assert out.getvalue() == line + "\r\x1b[Kwriting out/ ..."
     p.close()
     assert out.getvalue().endswith("\r\x1b[K")
 
@@ -50,10 +52,11 @@ def test_long_times_left_in_minutes_and_hours():
     assert "277 h 46 min left" in out.getvalue()
 
 
-def test_close_without_a_line_writes_nothing():
+def test_a_run_that_showed_no_line_writes_nothing():
     out = io.StringIO()
     p = Progress(0.0, 1.0, 1e-3, out)
     p(0)
+    p.note("writing out/ ...")
     p.close()
     assert out.getvalue() == ""
 
@@ -88,6 +91,7 @@ def test_a_terminal_sees_the_line_and_it_is_erased(tmp_path):
     assert proc.wait() == 0, seen
     text = seen.decode()
     assert "/ 10 s" in text and "× real time" in text and "left" in text
+    assert f"writing {tmp_path / 'run'}/ ..." in text
     assert text.endswith("\r\x1b[K")  # the summary on stdout starts on a clean line
     assert stdout.startswith("completed:")
 
