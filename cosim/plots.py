@@ -6,6 +6,7 @@ it): the run folder needs only the figures' names, and `--no-plot` should not pa
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 
 # column, y label, scale to the plotted unit, file name
@@ -58,19 +59,20 @@ def save_run_figure(fig, path: Path) -> Path:
 # twice). The left one leaves room for the y label and tick labels of up to 8 characters
 # ("−0.00025"; the default formatter moves anything smaller into an offset or exponent).
 _RUN_MARGINS = {"left": 0.14, "right": 0.98, "bottom": 0.17, "top": 0.9}
-_canvas: list = []
+# one per thread: runs written from threads (the Python API allows it) never share a figure
+_canvas = threading.local()
 
 
 def _run_canvas():
-    """The one figure, axes and line that every run figure is drawn on."""
-    if not _canvas:
+    """This thread's one figure, axes and line that every run figure is drawn on."""
+    if not hasattr(_canvas, "parts"):
         fig, ax = _pyplot().subplots(figsize=(7, 3.5))
         (line,) = ax.plot([], [])
         ax.set_xlabel("time [s]")
         ax.grid(True, alpha=0.3)
         fig.subplots_adjust(**_RUN_MARGINS)
-        _canvas.extend((fig, ax, line))
-    return _canvas
+        _canvas.parts = (fig, ax, line)
+    return _canvas.parts
 
 
 def _pyplot():

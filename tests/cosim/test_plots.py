@@ -44,3 +44,18 @@ def test_a_reused_figure_shows_only_its_own_series():
     low, high = ax.get_ylim()
     assert high < 1.0 and low > -0.1  # scaled to this series, not the previous one
     assert np.array_equal(ax.lines[0].get_ydata(), small[RUN_FIGURES[0][0]] * RUN_FIGURES[0][2])
+
+
+def test_each_thread_draws_on_its_own_figure():
+    import threading
+
+    t = np.linspace(0.0, 1.0, 5001)
+    result = _result({c: t for c, *_ in RUN_FIGURES})
+    name = RUN_FIGURES[0][3]
+    here = run_figure(result, name)
+    there = []
+    worker = threading.Thread(target=lambda: there.append(run_figure(result, name)))
+    worker.start()
+    worker.join()
+    assert there and there[0] is not here
+    assert run_figure(result, name) is here  # reused within a thread
