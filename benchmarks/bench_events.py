@@ -52,7 +52,7 @@ def main() -> None:
         times: dict = {key: [] for key in cases}
         events = {}
         try:
-            for key, plant in cases.items():  # warm-up: designs, first calls
+            for plant in cases.values():  # warm-up: designs, first calls
                 per_step_us(plant)
             for _ in range(args.repeat):
                 for key, plant in cases.items():
