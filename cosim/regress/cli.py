@@ -47,7 +47,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 def command(args: argparse.Namespace) -> int:
     """Run the command: 0 when every case passes (or was updated), 1 when one fails."""
     from cosim.output import prepare_dir
-    from cosim.regress.runner import check_case, own_suite, update_case
+    from cosim.regress.runner import DEFAULT_SUITE, check_case, own_suite, update_case
 
     if args.crosscheck is not None and args.reference is not None:
         raise ConfigError("--crosscheck reads each reference from its model folder: it takes "
@@ -62,6 +62,12 @@ def command(args: argparse.Namespace) -> int:
     else:
         from cosim.regress.suite import load_suite
 
+        if args.suite is None and not DEFAULT_SUITE.is_file():
+            # an installed wheel has no tests/: the project's own suite lives in a checkout
+            raise ConfigError(
+                "the project's own regression suite (tests/reference/suite.toml) is part of a "
+                "checkout of maglev-cosim, not of an installed package: pass --suite FILE (a "
+                "suite of your own) or --crosscheck DIR, or run from a checkout")
         suite = own_suite() if args.suite is None else load_suite(args.suite)
         cases = suite.select(args.case)
         reference = args.reference or suite.reference_dir

@@ -79,3 +79,14 @@ def test_an_unwritable_report_is_one_line_before_any_case_runs(tmp_path):
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and "cannot write" in p.stderr
     assert p.stdout == ""  # refused up front: no case ran, no table was printed
+
+
+def test_without_the_projects_suite_the_message_says_what_to_pass(tmp_path, monkeypatch):
+    # an installed wheel has no tests/reference/suite.toml (the wheel smoke test of .ci/run
+    # checks the same through the installed command)
+    from cosim.regress import runner
+
+    monkeypatch.setattr(runner, "DEFAULT_SUITE", tmp_path / "tests" / "reference" / "suite.toml")
+    with pytest.raises(ConfigError, match=r"not of an installed package: pass --suite FILE \(a "
+                                          r"suite of your own\) or --crosscheck DIR"):
+        regress("--case", CASE)
