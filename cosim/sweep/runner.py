@@ -332,6 +332,8 @@ def _execute(cfg: SweepConfig, todo: list[Case], journal: Journal, scheduler: st
         pool = DaskPool(scheduler, fmu, plant_map)
     else:  # no more workers than runs
         pool = LocalPool(fmu, min(workers or local_workers(), len(todo)), plant_map)
+    if bar:
+        bar.workers = pool.workers
     with pool:
         for case, result, series in pool.run(todo, with_series=save_series,
                                              checkpoint=stop.checkpoint):
@@ -340,7 +342,7 @@ def _execute(cfg: SweepConfig, todo: list[Case], journal: Journal, scheduler: st
                 write_series(series, _series_path(out, case.run_id))
             journal.append(row)
             if bar:
-                bar.update(row["status"] == "completed")
+                bar.update(row["status"] == "completed", row["wall_s"])
 
 
 def _figures(table: pa.Table, cfg: SweepConfig, out: Path) -> list[Path]:
