@@ -9,6 +9,10 @@ run specs with ids that name everything a run reads, and the size of a sweep), `
 `worker` (local worker processes or Dask; one FMU instance per worker, reset between runs),
 `journal` (finished rows, for --resume), `table` (Parquet and CSV), `figures`, `runner` (how a
 sweep starts and stops) and `cli` (`maglev-cosim sweep`).
+
+Without an output folder, a sweep writes to results/sweep-<stem>/ for a config `<stem>.toml`,
+and for a config named `sweep.toml` to results/sweep-<its folder's name>/ (a name that already
+starts with `sweep-` is not prefixed again): see `runner.default_out_dir`.
 """
 
 import importlib

@@ -21,7 +21,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "journal.jsonl and figures/ into the output folder.")
     p.add_argument("config", type=Path, help="sweep configuration (TOML)")
     p.add_argument("--out", type=Path, metavar="DIR",
-                   help="output folder (default results/sweep-<config name>/)")
+                   help="output folder (default results/sweep-<stem>/ for <stem>.toml; for a "
+                   "file named sweep.toml, results/sweep-<its folder>/; a name already "
+                   "starting with sweep- is not prefixed again)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=positive_int, metavar="N",
                        help="local worker processes (default: all cores)")

@@ -9,6 +9,10 @@ for SIGINT and 143 for SIGTERM. In every case the table equals the journal's row
 sweep, and --resume runs only the rest. A killed sweep (kill -9) takes its workers with it
 (cosim.sweep.worker.exit_with_parent); its journal keeps every finished row.
 
+Without `out_dir`, a sweep writes to `default_out_dir(config file)`: results/sweep-<stem>/ for
+`<stem>.toml`, results/sweep-<folder>/ for a file named `sweep.toml` in `<folder>/`, and
+results/<name>/ for a name that already starts with `sweep-`.
+
 A sweep whose estimated size (cosim.sweep.cases.estimate) is above LIMIT_CORE_S of compute or
 LIMIT_MEMORY_BYTES of memory starts only when confirmed (`--yes`, yes=True); one that would not
 fit in the machine's memory does not start at all.
@@ -167,8 +171,7 @@ def run_sweep(
     if scheduler is not None:
         scheduler = scheduler_address(scheduler)
     if out_dir is None:
-        stem = cfg.source.stem if cfg.source else "sweep"
-        out_dir = Path("results") / f"sweep-{stem}"
+        out_dir = default_out_dir(cfg.source)
     _check_size(cfg, None if scheduler else workers or local_workers(), yes)
     if scheduler is None and workers is not None and workers > local_workers():
         warnings.warn(f"--workers {workers} is more than the {local_workers()} cores this "
@@ -219,6 +222,21 @@ def run_sweep(
             raise SweepInterrupted(e.signum, table.num_rows, len(cases), out) from None
     return SweepResult(table=table, config=cfg, out_dir=out, ran=len(todo), resumed=len(done),
                        files=files)
+
+
+def default_out_dir(source: Path | None) -> Path:
+    """results/sweep-<name>/, the name being the config file's stem (`mass.toml`: mass), or,
+    for a file named after what it is (`sweep.toml`), its folder's name; a name that already
+    starts with `sweep-` is kept as it is (`results/sweep-mass-speed/sweep.toml`:
+    results/sweep-mass-speed/). A config without a file (a dict) writes to results/sweep/."""
+    name = ""
+    if source is not None:
+        name = source.stem
+        if name.lower() == "sweep":
+            name = Path(source).resolve().parent.name
+    if not name or name.lower() == "sweep":
+        return Path("results") / "sweep"
+    return Path("results") / (name if name.lower().startswith("sweep-") else f"sweep-{name}")
 
 
 def _check_size(cfg: SweepConfig, workers: int | None, yes: bool) -> None:
