@@ -2,6 +2,10 @@
 
 A failed run (FMU error, contact with the rail) is drawn as a red cross in every figure, so it
 is never mistaken for a good point.
+
+In the metric figures each group (e.g. each controller) has its own colour and marker, drawn
+hollow and shifted sideways by a small fraction of the spacing of the factor's values (DODGE),
+so that one group's points never hide another's at the same factor value.
 """
 
 from __future__ import annotations
@@ -13,6 +17,11 @@ import pyarrow as pa
 
 from cosim.plots import plt, save
 from cosim.sweep.table import METRICS
+
+MARKERS = ("o", "s", "^", "D", "v", "P")
+# not red: a red cross is a failed run
+COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:olive")
+DODGE = 0.3  # the groups' spread, as a share of the smallest step between factor values
 
 # metric, axis label, scale to the plotted unit
 LABELS = {
@@ -41,6 +50,15 @@ def _groups(columns: dict, by: str | None) -> list[tuple[str, np.ndarray]]:
     return [(f"{by} = {v}", values == v) for v in sorted(set(values))]
 
 
+def _dodge(x: np.ndarray, groups: int) -> np.ndarray:
+    """Each group's sideways shift: centred, spread over DODGE of the smallest step."""
+    if groups < 2:
+        return np.zeros(1)
+    steps = np.diff(np.unique(x))
+    step = steps.min() if steps.size else 1.0
+    return (np.arange(groups) - (groups - 1) / 2) * DODGE * step / (groups - 1)
+
+
 def metric_figures(table: pa.Table, factors: list[str], out_dir: Path, by: str | None = None,
                    metrics: tuple[str, ...] | None = None) -> list[Path]:
     """One figure per metric, one panel per factor; colour by the factor `by` if given."""
@@ -54,11 +72,17 @@ def metric_figures(table: pa.Table, factors: list[str], out_dir: Path, by: str |
                                  squeeze=False, sharey=True)
         for ax, factor in zip(axes[0], factors, strict=True):
             x, ticks = _positions(columns[factor])
-            for name, mask in _groups(columns, by if by != factor else None):
+            groups = _groups(columns, by if by != factor else None)
+            shifted = x.copy()
+            for k, ((name, mask), shift) in enumerate(zip(groups, _dodge(x, len(groups)),
+                                                          strict=True)):
+                shifted[mask] += shift
                 ok = mask & ~failed
-                ax.plot(x[ok], y[ok], "o", ms=4, alpha=0.7, label=name or None)
+                ax.plot(shifted[ok], y[ok], MARKERS[k % len(MARKERS)], ms=5, mfc="none",
+                        mew=1.1, color=COLOURS[k % len(COLOURS)], alpha=0.8, label=name or None)
             if failed.any():
-                ax.plot(x[failed], y[failed], "x", color="tab:red", ms=6, label="run failed")
+                ax.plot(shifted[failed], y[failed], "x", color="tab:red", ms=6,
+                        label="run failed")
             if ticks:
                 ax.set_xticks(range(len(ticks)), ticks)
             ax.set_xlabel(factor)
