@@ -1,5 +1,11 @@
 """The sweep table: one row per run, written as Parquet and CSV (each atomically).
 
+The table is a function of the sweep's inputs alone, so that a sweep run again on the same
+machine writes the same bytes (a committed sweep stays unchanged in git): the time each run
+took is in the journal (`wall_s` of each row of journal.jsonl), not in the table. The run id
+hashes the FMU's bytes (cosim.sweep.cases), so a table made with another build of the FMU has
+other ids: it is another plant binary, and the id says so.
+
 | column                   | meaning                                                    |
 |--------------------------|------------------------------------------------------------|
 | case, run_id             | position in the sweep, hash of all that determines the run |
@@ -9,7 +15,6 @@
 | pass.<limit>             | each Table II check (false for a run that did not finish)  |
 | table_ii_pass            | all four Table II checks pass                              |
 | status, error            | "completed" or "error", and why it failed                  |
-| wall_s                   | the run's own time in its worker [s] (not a result)        |
 """
 
 from __future__ import annotations
@@ -30,7 +35,8 @@ METRICS = ("peak_gap_dev_m", "peak_u_coil_V", "settling_time_s", "steady_state_e
            "rms_gap_dev_m", "rms_accel_m_s2")
 CHECKS = ("peak_gap_dev_m", "peak_u_coil_V", "settling_time_s", "steady_state_error_m")
 _ARROW = {str: pa.string(), bool: pa.bool_(), int: pa.int64(), float: pa.float64()}
-# what a worker puts in a row, with its type: a journaled row must have all of them
+# what a worker puts in a row, with its type: a journaled row must have all of them; all but
+# the run's own time (wall_s, which differs from one run of a sweep to the next) are columns
 RESULTS: dict[str, type] = ({m: float for m in METRICS} | {"actuator_limited_steps": int}
                             | {f"pass.{c}": bool for c in CHECKS}
                             | {"table_ii_pass": bool, "status": str, "error": str,
@@ -63,8 +69,7 @@ def schema(factors) -> pa.Schema:
         + [(f.address, _ARROW[f.kind]) for f in factors]
         + [(m, pa.float64()) for m in METRICS] + [("actuator_limited_steps", pa.int64())]
         + [(f"pass.{c}", pa.bool_()) for c in CHECKS]
-        + [("table_ii_pass", pa.bool_()), ("status", pa.string()), ("error", pa.string()),
-           ("wall_s", pa.float64())]
+        + [("table_ii_pass", pa.bool_()), ("status", pa.string()), ("error", pa.string())]
     )
 
 

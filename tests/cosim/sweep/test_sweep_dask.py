@@ -64,9 +64,8 @@ def test_dask_cluster_gives_the_same_table_as_local_processes(small_config, tmp_
                        progress=None)
     print(f"local {t1 - t0:.2f} s, dask {time.perf_counter() - t1:.2f} s")
     assert time.perf_counter() - t1 < 60  # bounded: 8 runs of 0.3 s take well under a second
-    results = [c for c in local.table.column_names if c != "wall_s"]
     # Same FMU binary, same runs, same order of operations: bit-identical, not merely close.
-    assert remote.table.select(results).equals(local.table.select(results))
+    assert remote.table.equals(local.table)
     assert remote.table.num_rows == 8
     assert remote.failed == 2  # lqr with 1600 kg hits the rail, on both plant Rc samples
 

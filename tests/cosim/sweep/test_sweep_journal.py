@@ -59,8 +59,7 @@ def test_a_row_of_this_sweep_with_a_missing_or_mistyped_result_is_run_again(swep
                            plot=False, progress=None)
     assert (result.ran, result.resumed) == (2, 1)
     fresh = pq.read_table(swept / "out" / "sweep.parquet")
-    results = [c for c in fresh.column_names if c != "wall_s"]
-    assert result.table.select(results).equals(fresh.select(results))
+    assert result.table.equals(fresh)
 
 
 @pytest.mark.parametrize("line", CORRUPT[:4])

@@ -37,9 +37,8 @@ def test_interrupted_sweep_resumes_with_only_the_missing_runs(small_config, tmp_
     assert resumed.table.num_rows == 8
     fresh = run_sweep(small_config, out_dir=tmp_path / "fresh", workers=2, plot=False,
                       progress=None)
-    results = [c for c in fresh.table.column_names if c != "wall_s"]
     # Resumed and uninterrupted sweeps give the same table (journaled floats round-trip).
-    assert resumed.table.select(results).equals(fresh.table.select(results))
+    assert resumed.table.equals(fresh.table)
     again = run_sweep(small_config, out_dir=out, resume=True, plot=False, progress=None)
     assert again.ran == 0  # nothing missing: no run, no worker started
 
