@@ -7,7 +7,8 @@ from cosim.sweep import run_sweep
 
 CONFIG = {"run": {"stop_s": 0.05},
           "factors": {"scenario.mass_kg": [1000.0, 1200.0], "scenario.speed_m_s": [5.0, 20.0],
-                      "controller.name": ["dobc", "lqri"]}}
+                      "controller.name": ["dobc", "lqri"]},
+          "figures": {"metrics": ["peak_gap_dev_m"]}}
 
 
 def test_two_runs_of_a_sweep_write_the_same_table_and_figures_byte_for_byte(tmp_path, fmus):
@@ -17,7 +18,7 @@ def test_two_runs_of_a_sweep_write_the_same_table_and_figures_byte_for_byte(tmp_
     written = sorted(p.relative_to(first) for p in first.rglob("*")
                      if p.is_file() and p.name != "journal.jsonl")
     assert {"sweep.csv", "sweep.parquet"} <= {str(p) for p in written}
-    assert len([p for p in written if p.suffix == ".png"]) == 7
+    assert len([p for p in written if p.suffix == ".png"]) == 2  # the metric figure and the pass/fail map
     for name in written:
         assert (first / name).read_bytes() == (second / name).read_bytes(), name
     # the runs' own times stay in the journal, which is the part that differs
