@@ -18,7 +18,8 @@ def test_two_runs_of_a_sweep_write_the_same_table_and_figures_byte_for_byte(tmp_
     written = sorted(p.relative_to(first) for p in first.rglob("*")
                      if p.is_file() and p.name != "journal.jsonl")
     assert {"sweep.csv", "sweep.parquet"} <= {str(p) for p in written}
-    assert len([p for p in written if p.suffix == ".png"]) == 2  # the metric figure and the pass/fail map
+    # the metric figure and the pass/fail map
+    assert len([p for p in written if p.suffix == ".png"]) == 2
     for name in written:
         assert (first / name).read_bytes() == (second / name).read_bytes(), name
     # the runs' own times stay in the journal, which is the part that differs
