@@ -204,11 +204,18 @@ class LocalPool:
         self.close(abort=kind is not None)
 
 
+# Dask is an optional extra (pyproject.toml): a local sweep needs none
+_NO_DASK = "--scheduler needs Dask: pip install 'maglev-cosim[cluster]'"
+
+
 def scheduler_address(address: str) -> str:
     """A Dask scheduler address checked for its form (scheme://host:port; a bare host:port is
     TCP), so that a typo is one line at once, not a traceback after the connection timeout."""
-    from distributed.comm.addressing import parse_address, parse_host_port
-    from distributed.comm.registry import backends
+    try:
+        from distributed.comm.addressing import parse_address, parse_host_port
+        from distributed.comm.registry import backends
+    except ImportError:
+        raise ConfigError(_NO_DASK) from None
 
     full = address if "://" in address else f"tcp://{address}"
     try:
@@ -233,9 +240,8 @@ class DaskPool:
                  timeout_s: float = 10.0) -> None:
         try:
             from distributed import Client
-        except ImportError:  # an optional extra (pyproject.toml): a local sweep needs no Dask
-            raise ConfigError("--scheduler needs Dask: pip install 'maglev-cosim[cluster]'"
-                              ) from None
+        except ImportError:
+            raise ConfigError(_NO_DASK) from None
 
         address = scheduler_address(address)
         try:
