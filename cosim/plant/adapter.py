@@ -40,6 +40,31 @@ from cosim.plant.roles import PlantInterface, Signal
 INTERFACES = ("cs", "me")
 
 
+# A PythonFMU binary keeps its Python state in a static shared pointer, which the C++ runtime
+# destroys at process exit; the library's own unload hook then resets that same pointer again,
+# on freed memory. glibc may or may not notice, depending on the heap's history: the run
+# succeeds, then the process aborts at exit ("corrupted double-linked list", SIGABRT). FMPy's
+# freeLibrary does not prevent it, as such a library cannot be unloaded (it has C++ unique
+# symbols), so its hooks always run at exit. Calling that hook while the pointer is alive
+# empties it (the instance holds its own reference until it is freed), and the exit-time
+# reset then finds nothing to free. The hook's name identifies such a binary.
+EMBEDDED_PYTHON_RELEASE = "finalizePythonInterpreter"
+
+
+def release_embedded_python(fmu) -> bool:
+    """Run a PythonFMU binary's release hook (see above) if the FMU's library has one; returns
+    whether it had. With the host's interpreter already running the hook never finalises
+    Python, and the next Instantiate makes the state again."""
+    try:
+        release = fmu.dll[EMBEDDED_PYTHON_RELEASE]
+    except AttributeError:  # any other FMU
+        return False
+    release.restype = None
+    release.argtypes = []
+    release()
+    return True
+
+
 class FmuPlant:
     """One instance of a plant FMU; `start` then `step` repeatedly, then `close`."""
 
@@ -217,6 +242,7 @@ class FmuPlant:
             self._raw.free_state()
         if self._me is not None:
             self._me.close()
+        release_embedded_python(self.fmu)
         try:
             self.fmu.freeInstance()
         except Exception:

@@ -12,6 +12,7 @@ from plant_maps import project_map
 from controllers import lqr_gain, paper_model
 from cosim import run
 from cosim.errors import ConfigError, PlantError
+from cosim.plant.adapter import FmuPlant, release_embedded_python
 from cosim.plant.linearise import linearise_fmu
 from cosim.plant.map import load_plant_map
 from cosim.plant.roles import own_plant_interface
@@ -210,6 +211,37 @@ def test_cli_runs_a_mapped_plant_and_reports_a_bad_map_in_one_line(third_party_m
     bad = cli("run", "--plant-map", str(broken), "--out", str(tmp_path / "r2"))
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1 and "not valid TOML" in bad.stderr
+
+
+def test_closing_a_pythonfmu_plant_releases_its_python_state_before_the_free(
+        third_party_map, monkeypatch):
+    # A PythonFMU binary's exit hooks free its Python state twice unless the plant's close
+    # released it (cosim.plant.adapter): the process then may abort after a successful run.
+    from cosim.plant import adapter
+
+    pm = load_plant_map(third_party_map)
+    plant = FmuPlant(pm.fmu, pm.plant)
+    calls = []
+    real_release, real_free = adapter.release_embedded_python, plant.fmu.freeInstance
+    monkeypatch.setattr(adapter, "release_embedded_python",
+                        lambda fmu: calls.append(("release", real_release(fmu))))
+    monkeypatch.setattr(plant.fmu, "freeInstance",
+                        lambda: (calls.append(("free", None)), real_free()))
+    plant.close()
+    assert calls == [("release", True), ("free", None)]
+
+
+def test_the_release_is_for_pythonfmu_binaries_only_and_a_reopen_still_works(
+        fmus, third_party_map):
+    pm = load_plant_map(third_party_map)
+    for _ in range(2):  # the next Instantiate makes the released state again
+        with FmuPlant(pm.fmu, pm.plant) as plant:
+            assert release_embedded_python(plant.fmu)
+            out = plant.start(0.0, np.array([100.0, 0.0, 1000.0]))
+            assert out[0] == pytest.approx(0.015)
+            plant.step(0.0, 1e-3, np.array([100.0, 0.0, 1000.0]))
+    with FmuPlant(fmus.fmi2, own_plant_interface(PAPER)) as own:
+        assert not release_embedded_python(own.fmu)
 
 
 def third_party_case(plant_map: Path):
