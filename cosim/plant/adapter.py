@@ -51,7 +51,7 @@ INTERFACES = ("cs", "me")
 EMBEDDED_PYTHON_RELEASE = "finalizePythonInterpreter"
 
 
-def release_embedded_python(fmu) -> bool:
+def release_embedded_python(fmu: FMU2Slave | FMU2Model | FMU3Slave | FMU3Model) -> bool:
     """Run a PythonFMU binary's release hook (see above) if the FMU's library has one; returns
     whether it had. With the host's interpreter already running the hook never finalises
     Python, and the next Instantiate makes the state again."""
