@@ -245,7 +245,7 @@ def test_the_release_is_for_pythonfmu_binaries_only_and_a_reopen_still_works(
 
 
 def third_party_case(plant_map: Path):
-    """The third-party plant as a regression case (issue 5): its reference is committed like
+    """The third-party plant as a regression case: its reference is committed like
     the others, under tests/reference/third-party-dobc-track/."""
     from cosim.regress.cases import ClosedLoopCase
 
