@@ -79,11 +79,15 @@ def _events_summary(events: list | None) -> dict | None:
 
 
 def _display_path(path: Path) -> str:
-    """Relative to the working folder where possible, so that summaries don't name a machine."""
-    try:
-        return str(path.resolve().relative_to(Path.cwd()))
-    except ValueError:
-        return str(path)
+    """Relative to the working folder where possible, else to the home folder as ~ (the user
+    cache holds the project's own FMU), so that summaries don't name a machine or a user."""
+    resolved = path.resolve()
+    for base, prefix in ((Path.cwd(), ""), (Path.home(), "~/")):
+        try:
+            return prefix + str(resolved.relative_to(base.resolve()))
+        except ValueError:
+            continue
+    return str(path)
 
 
 _DESIGNS: OrderedDict[tuple, DiscreteController] = OrderedDict()

@@ -234,3 +234,20 @@ def test_a_run_that_reaches_no_step_has_no_metric(faulty, tmp_path):
     write_run(r, tmp_path / "none", plot=False)
     summary = json.loads((tmp_path / "none" / "summary.json").read_text())  # strict JSON
     assert summary["peak_gap_dev_m"] is None and summary["rms_accel_m_s2"] is None
+
+
+def test_a_summary_names_the_user_cache_without_the_home_folder(tmp_path, monkeypatch):
+    # the project's own FMU is built in the user cache: its path in summary.json must not
+    # name the machine's user, and a path under the working folder stays relative
+    from cosim.run import _display_path
+
+    home, work = tmp_path / "home", tmp_path / "work"
+    fmu = home / ".cache" / "maglev-cosim" / "MaglevSuspension.fmu"
+    fmu.parent.mkdir(parents=True)
+    fmu.touch()
+    (work / "plants").mkdir(parents=True)
+    monkeypatch.setenv("HOME", str(home))
+    monkeypatch.chdir(work)
+    assert _display_path(fmu) == "~/.cache/maglev-cosim/MaglevSuspension.fmu"
+    assert _display_path(work / "plants" / "p.fmu") == "plants/p.fmu"
+    assert _display_path(tmp_path / "elsewhere.fmu") == str(tmp_path / "elsewhere.fmu")
