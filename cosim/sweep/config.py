@@ -331,7 +331,7 @@ class _Parser:
         return count, seed
 
     def figures(self, table: dict, factors: tuple[Factor, ...]) -> dict:
-        from cosim.sweep.table import METRICS
+        from cosim.metrics import METRICS
 
         unknown = sorted(set(table) - {"map", "by", "metrics"})
         if unknown:

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
+from cosim.metrics import METRICS
 from cosim.plots import plt, save
-from cosim.sweep.table import METRICS
 
 MARKERS = ("o", "s", "^", "D", "v", "P")
 # not red: a red cross is a failed run

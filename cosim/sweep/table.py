@@ -30,9 +30,8 @@ import pyarrow.parquet as pq
 
 from cosim.errors import CosimError
 from cosim.master import COLUMNS
+from cosim.metrics import METRICS
 
-METRICS = ("peak_gap_dev_m", "peak_u_coil_V", "settling_time_s", "steady_state_error_m",
-           "rms_gap_dev_m", "rms_accel_m_s2")
 CHECKS = ("peak_gap_dev_m", "peak_u_coil_V", "settling_time_s", "steady_state_error_m")
 _ARROW = {str: pa.string(), bool: pa.bool_(), int: pa.int64(), float: pa.float64()}
 # what a worker puts in a row, with its type: a journaled row must have all of them; all but

@@ -28,8 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from cosim.errors import CosimError
+from cosim.metrics import METRICS
 from cosim.plant.roles import OperatingPoint
-from cosim.sweep.table import CHECKS, METRICS
+from cosim.sweep.table import CHECKS
 from fmu.parameters import PAPER
 
 _local = threading.local()  # Dask runs tasks in threads: an FMU instance is never shared
