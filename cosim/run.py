@@ -226,7 +226,7 @@ def run_on(
     config = {
         "plant": _display_path(plant.path), "interface": plant.kind, "controller": controller,
         "scenario": sc.describe(), "step_s": step_s, "start_s": start_s, "stop_s": stop_s,
-        # the master's rtol drives CVode (ME); a CS FMU integrates with its own tolerances
+        # the master's rtol drives its ME integrator; a CS FMU integrates with its own tolerances
         "rtol": plant.rtol if plant.kind == "me" else None,
         "event_tol_s": plant.event_tol_s if plant.kind == "me" else None,
         "integrator": plant.integrator if plant.kind == "me" else None,

@@ -5,8 +5,10 @@ the open-loop case (0.4 s):
 
 - run to run (same FMU, same interface, again): 0, bit for bit;
 - FMI 2 against FMI 3 (same C model): 0, bit for bit, in CS and in ME;
-- CS (embedded Dormand–Prince, rtol 1e-10) against ME (CVode, rtol 1e-10): the largest
-  difference, per signal, over every case — the column "CS−ME" below.
+- CS (embedded Dormand–Prince, rtol 1e-10) against ME as the references were made (FMPy's
+  CVode, rtol 1e-10): the largest difference, per signal, over every case — the column "CS−ME"
+  below. The compiled driver that integrates ME now (Dormand–Prince too) is nearer CS than
+  that, so these bounds still hold for its results against the committed references.
 
 A solver change of that kind is not a regression; anything larger is. So atol is about five
 times the worst CS−ME difference, rounded up to 1, 2 or 5 × 10ⁿ, and rtol = 1e-9 covers the
