@@ -105,7 +105,7 @@ class FmuPlant:
         self._par_vrs, self._par_values = parameter_refs(interface.parameters, variables,
                                                           self.path.name)
         cwd = os.getcwd()  # FMPy may leave the working directory changed if loading fails
-        self._unzipdir = str(safe_extract(self.path, kind))
+        self._unzipdir = str(safe_extract(report.archive))  # checked: not read again
         try:
             args = dict(guid=md.guid, unzipDirectory=self._unzipdir,
                         modelIdentifier=type_.modelIdentifier, instanceName=instance_name)

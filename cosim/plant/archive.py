@@ -9,27 +9,42 @@ message naming the file, the problem and the fix:
 | entry escaping the folder                        | no absolute path, drive, backslash or `..`    |
 | symbolic link or device entry                    | regular files and folders only                |
 | zip bomb                                         | `MAX_RATIO` per entry, `MAX_UNPACKED_BYTES`   |
-| modelDescription.xml missing, not XML, with DTD | root `fmiModelDescription`, no `<!DOCTYPE`    |
+| modelDescription.xml missing, not XML, with DTD | root `fmiModelDescription`, no DTD or entity   |
 | FMI version or interface not supported           | FMI 2.x or 3.x, the requested cs / me         |
 | no binary for this platform                      | `binaries/<platform>/<modelIdentifier>.so`    |
 
-`safe_extract` runs the check, then extracts into a fresh temporary folder, counting the bytes
-actually written (a header can lie about sizes). FMPy's own `extract` rejects backslashes,
+`open_archive` makes these checks once per open and keeps what they read (the entry names, the
+model description's bytes and its parsed root) in an `FmuArchive`, which the plant check
+(cosim.plant.check) and `safe_extract` take instead of reading the archive again; FMPy parses
+the very bytes checked here (`FmuArchive.fmpy_description`), from memory.
+
+The model description is parsed with defusedxml, which refuses any DTD, entity declaration or
+external reference whatever the document's encoding (looking for the bytes `<!DOCTYPE` misses a
+UTF-16 file), before FMPy's lxml parser, which would expand entities, sees it.
+
+`safe_extract` extracts into a fresh temporary folder, counting the bytes actually written (a
+header can lie about sizes). FMPy's own `extract` rejects backslashes,
 drives and leading slashes, and Python's zipfile drops `..` components and writes symbolic
 links as plain files, so nothing escapes there either; but neither limits the size.
 """
 
 from __future__ import annotations
 
+import io
 import os
 import shutil
 import stat
 import tempfile
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from xml.etree import ElementTree as ET
 
+import defusedxml
+import defusedxml.ElementTree as SafeET
+
 from cosim.errors import PlantError
+from cosim.plant.load import HEAD_BYTES, library_problem
 
 MAX_UNPACKED_BYTES = 1 << 30  # 1 GiB: far above any plant FMU (ours is ~100 kB)
 MAX_RATIO = 200  # unpacked/packed per entry; shared libraries and XML compress ~3-10x
@@ -37,31 +52,61 @@ RATIO_MIN_BYTES = 1 << 20  # small entries may compress better (a page of zeros,
 MAX_ENTRIES = 10_000
 MAX_DESCRIPTION_BYTES = 64 << 20
 _CHUNK = 1 << 20
+_DESCRIPTION = "modelDescription.xml"
 
 _INTERFACE_TAGS = {"cs": ("CoSimulation", "Co-Simulation"),
                    "me": ("ModelExchange", "Model Exchange")}
 
 
-def check_fmu_archive(path: str | os.PathLike, kind: str = "cs") -> None:
-    """Raise PlantError unless `path` is an FMU that is safe to extract and has a binary of
-    interface `kind` ("cs" or "me") for this platform."""
-    description, names = check_archive_safety(path)
-    _check_description(description, names, Path(path).name, kind)
+@dataclass(frozen=True)
+class FmuArchive:
+    """An FMU archive that passed the safety checks, with what they read from it."""
+
+    path: Path
+    entries: frozenset[str]
+    binary_heads: dict[str, tuple[bytes, int]]  # binaries/...: first bytes, size
+    description_xml: bytes  # modelDescription.xml as it is in the archive
+    root: ET.Element  # ... parsed without DTDs or entities
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    @property
+    def fmi_version(self) -> str:
+        return self.root.get("fmiVersion", "")
+
+    @property
+    def interfaces(self) -> list[str]:
+        """The interfaces ("cs", "me") the model description declares."""
+        return [k for k, (tag, _) in _INTERFACE_TAGS.items() if self.root.find(tag) is not None]
+
+    def fmpy_description(self):
+        """FMPy's ModelDescription of the checked bytes (parsed from memory, not the file)."""
+        from fmpy import read_model_description
+
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w") as zf:  # FMPy reads a description from a ZIP
+            zf.writestr("modelDescription.xml", self.description_xml)
+        buffer.seek(0)
+        return read_model_description(buffer)
 
 
-def check_archive_safety(path: str | os.PathLike) -> tuple[ET.Element, set[str]]:
+def open_archive(path: str | os.PathLike) -> FmuArchive:
     """Raise PlantError unless `path` is a ZIP archive that is safe to read and extract, with a
-    well-formed model description; returns that description's root and the entry names."""
+    well-formed model description that declares no DTD or entity."""
     path = Path(path)
     name = path.name
+    if path.is_dir():
+        raise PlantError(f"plant FMU {path} is a directory, not an FMU file: give the .fmu "
+                         "archive itself")
     if not path.is_file():
         raise PlantError(f"plant FMU {path} does not exist or is not a file: check the path")
     try:
         with zipfile.ZipFile(path) as zf:
             infos = zf.infolist()
             _check_entries(infos, name)
-            _read_through(zf, infos, name)
-            description = _model_description(zf, name)
+            description, heads = _read_through(zf, infos, name)
     except zipfile.BadZipFile as e:
         raise PlantError(f"{name} is not a readable FMU (an FMU is a ZIP archive; this one is "
                          f"not, or is truncated or corrupt: {e}): download or build it again"
@@ -69,27 +114,48 @@ def check_archive_safety(path: str | os.PathLike) -> tuple[ET.Element, set[str]]
     except (OSError, EOFError, NotImplementedError, RuntimeError) as e:
         raise PlantError(f"{name} cannot be read as a ZIP archive ({e}): download or build it "
                          "again") from None
-    return description, {i.filename for i in infos}
+    return FmuArchive(path, frozenset(i.filename for i in infos), heads, description,
+                      _parse_description(description, name))
 
 
-def safe_extract(path: str | os.PathLike, kind: str = "cs") -> Path:
-    """Check the archive, extract it into a fresh temporary folder and return that folder."""
-    check_fmu_archive(path, kind)
+def check_fmu_archive(path: str | os.PathLike | FmuArchive, kind: str = "cs") -> FmuArchive:
+    """Raise PlantError unless `path` is an FMU that is safe to extract and has a binary of
+    interface `kind` ("cs" or "me") for this platform; returns the checked archive."""
+    archive = path if isinstance(path, FmuArchive) else open_archive(path)
+    problem = description_problem(archive, kind)
+    if problem:
+        raise PlantError(problem)
+    return archive
+
+
+def check_archive_safety(path: str | os.PathLike) -> tuple[ET.Element, set[str]]:
+    """`open_archive`'s model description root and entry names."""
+    archive = open_archive(path)
+    return archive.root, set(archive.entries)
+
+
+def safe_extract(path: str | os.PathLike | FmuArchive, kind: str = "cs") -> Path:
+    """Check the archive (unless given one `check_fmu_archive` passed), extract it into a fresh
+    temporary folder and return that folder."""
+    archive = path if isinstance(path, FmuArchive) else check_fmu_archive(path, kind)
     root = Path(tempfile.mkdtemp(prefix="maglev-fmu-"))
     written = 0
     try:
-        with zipfile.ZipFile(path) as zf:
+        with zipfile.ZipFile(archive.path) as zf:
             for info in zf.infolist():
                 target = root.joinpath(*PurePosixPath(info.filename).parts)
                 if info.is_dir():
                     target.mkdir(parents=True, exist_ok=True)
                     continue
                 target.parent.mkdir(parents=True, exist_ok=True)
+                if info.filename == _DESCRIPTION:  # the bytes checked and parsed, as they were
+                    target.write_bytes(archive.description_xml)
+                    continue
                 with zf.open(info) as src, open(target, "xb") as dst:
                     while chunk := src.read(_CHUNK):
                         written += len(chunk)
                         if written > MAX_UNPACKED_BYTES:
-                            raise PlantError(_too_big(Path(path).name))
+                            raise PlantError(_too_big(archive.name))
                         dst.write(chunk)
     except BaseException:
         shutil.rmtree(root, ignore_errors=True)
@@ -128,15 +194,37 @@ def _check_entries(infos: list[zipfile.ZipInfo], name: str) -> None:
             raise PlantError(_too_big(name))
 
 
-def _read_through(zf: zipfile.ZipFile, infos: list[zipfile.ZipInfo], name: str) -> None:
-    """Decompress every entry once: catches truncation and bad CRCs, and sizes that lie."""
+def _read_through(zf: zipfile.ZipFile, infos: list[zipfile.ZipInfo],
+                  name: str) -> tuple[bytes, dict[str, tuple[bytes, int]]]:
+    """Decompress every entry once: catches truncation and bad CRCs, and sizes that lie.
+    Returns the model description's bytes and the first bytes and size of each binary."""
     total = 0
+    description: bytes | None = None
+    heads: dict[str, tuple[bytes, int]] = {}
     for info in infos:
+        is_description = info.filename == _DESCRIPTION
+        if is_description and info.file_size > MAX_DESCRIPTION_BYTES:
+            raise PlantError(f"{name}: {_DESCRIPTION} is {info.file_size} bytes, more than "
+                             f"{MAX_DESCRIPTION_BYTES >> 20} MiB")
+        is_binary = info.filename.startswith("binaries/") and not info.is_dir()
+        kept: list[bytes] = []
+        size = 0
         with zf.open(info) as f:
             while chunk := f.read(_CHUNK):
                 total += len(chunk)
+                size += len(chunk)
                 if total > MAX_UNPACKED_BYTES:
                     raise PlantError(_too_big(name))
+                if is_description or (is_binary and not kept):
+                    kept.append(chunk)
+        if is_description:
+            description = b"".join(kept)
+        elif is_binary:
+            heads[info.filename] = (b"".join(kept)[:HEAD_BYTES], size)
+    if description is None:
+        raise PlantError(f"{name} has no {_DESCRIPTION} at its top level: it is not an FMU "
+                         "(or was zipped with an extra folder around it)")
+    return description, heads
 
 
 def _too_big(name: str) -> str:
@@ -144,56 +232,58 @@ def _too_big(name: str) -> str:
             "plant FMU, refusing to extract it")
 
 
-def _model_description(zf: zipfile.ZipFile, name: str) -> ET.Element:
+def _parse_description(text: bytes, name: str) -> ET.Element:
+    """The root of `text`, parsed by defusedxml: no DTD, entity or external reference, in
+    whatever encoding the document declares (UTF-8, UTF-16, ...)."""
     try:
-        info = zf.getinfo("modelDescription.xml")
-    except KeyError:
-        raise PlantError(f"{name} has no modelDescription.xml at its top level: it is not an FMU "
-                         "(or was zipped with an extra folder around it)") from None
-    if info.file_size > MAX_DESCRIPTION_BYTES:
-        raise PlantError(f"{name}: modelDescription.xml is {info.file_size} bytes, more than "
-                         f"{MAX_DESCRIPTION_BYTES >> 20} MiB")
-    text = zf.read(info)
-    if b"<!DOCTYPE" in text or b"<!ENTITY" in text:  # entity expansion: the "billion laughs"
-        raise PlantError(f"{name}: modelDescription.xml declares a DTD or entities, which FMI "
-                         "does not use: refusing to parse it")
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as e:
-        raise PlantError(f"{name}: modelDescription.xml is not well-formed XML ({e})") from None
+        root = SafeET.fromstring(text, forbid_dtd=True, forbid_entities=True,
+                                 forbid_external=True)
+    except defusedxml.DefusedXmlException as e:  # entity expansion: the "billion laughs"
+        raise PlantError(f"{name}: {_DESCRIPTION} declares a DTD or entities, which FMI "
+                         f"does not use ({type(e).__name__}): refusing to parse it") from None
+    except (ET.ParseError, ValueError, LookupError) as e:  # LookupError: unknown encoding
+        detail = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise PlantError(f"{name}: {_DESCRIPTION} is not well-formed XML ({detail})") from None
     if root.tag != "fmiModelDescription":
-        raise PlantError(f"{name}: modelDescription.xml has root element <{root.tag}>, not "
+        raise PlantError(f"{name}: {_DESCRIPTION} has root element <{root.tag}>, not "
                          "<fmiModelDescription>: it is not an FMU model description")
     return root
 
 
-def _check_description(root: ET.Element, entries: set[str], name: str, kind: str) -> None:
+def description_problem(archive: FmuArchive, kind: str) -> str | None:
+    """Why `archive` cannot be run by interface `kind` here (FMI version, interface, binary
+    for this platform and whether it loads), with the fix; None if it can. The one place these
+    checks are made, for `FmuPlant` and `check-plant` alike."""
     import fmpy
 
-    version = root.get("fmiVersion", "")
+    name, root, entries = archive.name, archive.root, archive.entries
+    version = archive.fmi_version
     if not (version.startswith("2.") or version.startswith("3.")):
-        raise PlantError(f"{name} is FMI {version or '(no fmiVersion)'}; only FMI 2 and 3 are "
-                         "supported: export the model as FMI 2.0 or 3.0")
+        return (f"{name} is FMI {version or '(no fmiVersion)'}; only FMI 2 and 3 are "
+                "supported: export the model as FMI 2.0 or 3.0")
     if kind not in _INTERFACE_TAGS:
-        raise PlantError(f"unknown interface {kind!r}: use one of {', '.join(_INTERFACE_TAGS)}")
+        return f"unknown interface {kind!r}: use one of {', '.join(_INTERFACE_TAGS)}"
     tag, label = _INTERFACE_TAGS[kind]
     element = root.find(tag)
     if element is None:
-        others = [k for k, (t, _) in _INTERFACE_TAGS.items() if root.find(t) is not None]
+        others = [k for k in archive.interfaces if k != kind]
         hint = f"run it with --interface {others[0]}" if others else "it declares neither"
-        raise PlantError(f"{name} has no {label} interface: {hint}")
+        return f"{name} has no {label} interface: {hint}"
     identifier = element.get("modelIdentifier", "")
     if not identifier or "/" in identifier or "\\" in identifier or identifier.startswith("."):
-        raise PlantError(f"{name}: {tag} has no valid modelIdentifier ({identifier!r})")
+        return f"{name}: {tag} has no valid modelIdentifier ({identifier!r})"
     platform = fmpy.platform if version.startswith("2.") else fmpy.platform_tuple
     library = f"binaries/{platform}/{identifier}{fmpy.sharedLibraryExtension}"
-    if library not in entries:
+    has_sources = any(e.startswith("sources/") for e in entries)
+    if library not in archive.binary_heads:
         platforms = sorted({e.split("/")[1] for e in entries
                             if e.startswith("binaries/") and e.count("/") >= 2})
         has = f"it has binaries for {', '.join(platforms)}" if platforms else "it has no binaries"
-        fix = (f"; it has sources/: compile them with `fmpy compile {name}`"
-               if any(e.startswith("sources/") for e in entries) else "")
-        raise PlantError(f"{name} has no binary for this platform ({library}); {has}{fix}")
+        fix = f"; it has sources/: compile them with `fmpy compile {name}`" if has_sources else ""
+        return f"{name} has no binary for this platform ({library}); {has}{fix}"
+    head, size = archive.binary_heads[library]
+    return library_problem(head, size, name, library, has_sources)  # empty, text, other machine
 
 
-__all__ = ["MAX_RATIO", "MAX_UNPACKED_BYTES", "check_fmu_archive", "safe_extract"]
+__all__ = ["MAX_RATIO", "MAX_UNPACKED_BYTES", "FmuArchive", "check_fmu_archive",
+           "description_problem", "open_archive", "safe_extract"]

@@ -1,21 +1,18 @@
 """Checking a plant FMU against the roles it must play, before anything runs.
 
 `inspect_plant` collects every problem (for `maglev-cosim check-plant`); `FmuPlant` uses the
-same code and refuses a plant with any problem, so a run and a check never disagree.
+same code and refuses a plant with any problem, so a run and a check never disagree. It reads
+the archive once (cosim.plant.archive's `open_archive`): the report keeps the checked archive
+and FMPy's model description of it, which `FmuPlant` goes on with.
 """
 
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import fmpy
-from fmpy import read_model_description
-
 from cosim.errors import PlantError
-from cosim.plant.archive import check_archive_safety
-from cosim.plant.load import library_problem
+from cosim.plant.archive import FmuArchive, description_problem, open_archive
 from cosim.plant.roles import INPUT_ROLES, OUTPUT_ROLES, PlantInterface, own_plant_interface
 from cosim.plant.units import role_conversion
 from fmu.parameters import PAPER
@@ -47,7 +44,8 @@ class PlantReport:
     interfaces: list[str] = field(default_factory=list)
     roles: list[ResolvedRole] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
-    model_description: object = None
+    model_description: object = None  # FMPy's, once the archive passed its checks
+    archive: FmuArchive | None = None  # the checked archive (safe_extract takes it)
 
     @property
     def ok(self) -> bool:
@@ -61,57 +59,29 @@ def declared_unit(variable) -> str | None:
     return unit or None
 
 
-def _binary_problem(fmu: Path, md, kind: str) -> str | None:
-    type_ = md.coSimulation if kind == "cs" else md.modelExchange
-    if type_ is None:
-        return None
-    is2 = md.fmiVersion.startswith("2.")
-    folder = fmpy.platform if is2 else fmpy.platform_tuple
-    suffix = {"linux": ".so", "darwin": ".dylib", "windows": ".dll"}[fmpy.system]
-    wanted = f"binaries/{folder}/{type_.modelIdentifier}{suffix}"
-    with zipfile.ZipFile(fmu) as zf:
-        if wanted not in zf.namelist():
-            has_sources = any(n.startswith("sources/") for n in zf.namelist())
-            fix = (f"rebuild it for this platform (fmpy compile {fmu.name})" if has_sources
-                   else "export it for this platform from its tool")
-            return f"{fmu.name} has no binary for this platform ({wanted} is missing): {fix}"
-        return library_problem(zf, fmu.name, wanted)  # empty, text, another machine's
-
-
 def inspect_plant(fmu: str | Path, interface: PlantInterface, kind: str) -> PlantReport:
     """Every problem with using `fmu` through `interface` by `kind` ("cs" or "me")."""
     fmu = Path(fmu)
     report = PlantReport(fmu=fmu)
-    if not fmu.is_file():
-        report.problems.append(f"plant FMU {fmu} does not exist: check the path")
-        return report
     try:
-        check_archive_safety(fmu)  # before FMPy parses or extracts anything from it
+        archive = open_archive(fmu)  # before FMPy parses or extracts anything from it
     except PlantError as e:
         report.problems.append(str(e))
         return report
+    report.archive = archive
+    report.fmi_version = archive.fmi_version or None
+    report.interfaces = archive.interfaces
+    problem = description_problem(archive, kind)
+    if problem:
+        report.problems.append(problem)
+        if not archive.fmi_version.startswith(("2.", "3.")):
+            return report  # FMPy cannot read the rest
     try:
-        md = read_model_description(str(fmu))
-    except Exception as e:  # FMPy raises bare Exceptions for a bad archive or XML
+        md = archive.fmpy_description()
+    except Exception as e:  # FMPy raises bare Exceptions for XML its schema refuses
         report.problems.append(f"cannot read {fmu.name} as an FMU: {e}")
         return report
     report.model_description = md
-    report.fmi_version = md.fmiVersion
-    report.interfaces = [name for name, t in (("cs", md.coSimulation), ("me", md.modelExchange))
-                         if t is not None]
-    if not md.fmiVersion.startswith(("2.", "3.")):
-        report.problems.append(
-            f"{fmu.name} is FMI {md.fmiVersion}; only FMI 2 and 3 are supported: export it "
-            "as FMI 2 or 3")
-    if kind not in report.interfaces:
-        names = {"cs": "Co-Simulation", "me": "Model Exchange"}
-        other = [i for i in report.interfaces if i != kind]
-        fix = f"run it with --interface {other[0]}" if other else "export it with one"
-        report.problems.append(f"{fmu.name} has no {names[kind]} interface: {fix}")
-    else:
-        binary = _binary_problem(fmu, md, kind)
-        if binary:
-            report.problems.append(binary)
     variables = {v.name: v for v in md.modelVariables}
     units = {u.name: u for u in md.unitDefinitions}
     signals = {**interface.inputs(), **interface.outputs()}

@@ -6,10 +6,11 @@ description's GUID; the dynamic loader then reports some of these misleadingly (
 another machine is "cannot open shared object file: No such file or directory") and names a
 temporary folder that is gone by the time the user reads it. So:
 
-- `library_problem` reads the library's ELF header from the archive (Linux; a few fixed fields,
-  see elf(5)) and names what is wrong with it: empty, not ELF (text or other bytes), 32/64-bit,
-  byte order, machine, not a shared object. `inspect_plant` uses it, so `run` and
-  `check-plant` both refuse such a binary before extracting anything.
+- `library_problem` reads the library's ELF header (its first bytes, kept when the archive is
+  read through, cosim.plant.archive; Linux; a few fixed fields, see elf(5)) and names what is
+  wrong with it: empty, not ELF (text or other bytes), 32/64-bit, byte order, machine, not a
+  shared object. `description_problem` uses it, so `run` and `check-plant` both refuse such a
+  binary before extracting anything.
 - `load_in_child` opens the plant in a child process (cosim.plant.isolated, the same `FmuPlant`
   a run uses): the library is loaded and instantiated, so a GUID the binary rejects, a missing
   symbol or dependency, or a crash in instantiate is reported, with the FMU's own log, and
@@ -24,7 +25,6 @@ from __future__ import annotations
 import os
 import struct
 import sys
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -127,23 +127,22 @@ def elf_problem(head: bytes, size: int, what: str) -> str | None:
     return None
 
 
-def library_problem(zf: zipfile.ZipFile, fmu_name: str, entry: str) -> str | None:
-    """Why the shared library `entry` of the open archive cannot be loaded on this machine
-    (from its ELF header), with the fix; None if it may (or if this is not Linux)."""
+def library_problem(head: bytes, size: int, fmu_name: str, entry: str,
+                    has_sources: bool) -> str | None:
+    """Why the shared library `entry` of an archive (its first HEAD_BYTES `head`, its `size`)
+    cannot be loaded on this machine, from its ELF header, with the fix; None if it may (or if
+    this is not Linux). `has_sources`: the FMU has sources/ to rebuild it from."""
     import fmpy
 
     if fmpy.system != "linux":  # Mach-O and PE binaries: the loader's own message is clear
         return None
-    with zf.open(entry) as f:
-        head = f.read(HEAD_BYTES)
     what = f"{fmu_name}: {entry}"
     if head.startswith(b"version https://git-lfs"):  # an FMU kept in Git without LFS installed
         return (f"{what} is a Git LFS pointer (a text file), not the shared library it stands "
                 "for: fetch it with `git lfs pull` where the FMU came from")
-    problem = elf_problem(head, zf.getinfo(entry).file_size, what)
+    problem = elf_problem(head, size, what)
     if problem is None:
         return None
-    has_sources = any(n.startswith("sources/") for n in zf.namelist())
     fix = (f"rebuild it for this machine (fmpy compile {fmu_name})" if has_sources
            else f"export the FMU for this platform ({fmpy.platform}) from its tool")
     return f"{problem}: it cannot be loaded here; {fix}"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import tempfile
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -143,3 +144,61 @@ def test_closing_a_plant_deletes_its_extracted_files(good):
     plant.close()
     plant.close()  # twice is harmless
     assert not folder.exists()
+
+
+@pytest.mark.parametrize("make", ["entity_expansion", "entity_in_utf16"])
+def test_a_description_with_entities_is_refused_whatever_its_encoding(good, tmp_path,
+                                                                      monkeypatch, make):
+    # the UTF-16 file has no byte string "<!ENTITY" in it; FMPy's lxml would expand the entity
+    import fmpy
+
+    bad = getattr(archives, make)(good, tmp_path / "Bad.fmu")
+    with zipfile.ZipFile(bad) as zf:
+        xml = zf.read("modelDescription.xml")
+    assert (b"<!ENTITY" in xml) == (make == "entity_expansion")
+    parsed = []
+    monkeypatch.setattr(fmpy, "read_model_description", lambda *a, **k: parsed.append(a))
+    for refuse in (check_fmu_archive, lambda f: FmuPlant(f, FAULT_INTERFACE)):
+        with pytest.raises(PlantError) as e:
+            refuse(bad)
+        assert str(e.value).startswith("Bad.fmu: modelDescription.xml declares a DTD or "
+                                       "entities, which FMI does not use")
+        assert "\n" not in str(e.value)
+    assert parsed == []  # refused before FMPy parsed anything
+
+
+def test_a_utf16_description_without_entities_is_accepted(good, tmp_path):
+    # the encoding is not the problem: the same description in UTF-16, no DTD, opens and runs
+    def utf16(name: str, data: bytes) -> bytes:
+        if name != "modelDescription.xml":
+            return data
+        text = data.decode("utf-8").replace('encoding="UTF-8"', 'encoding="UTF-16"')
+        return text.encode("utf-16")
+    fine = archives._rewrite(good, tmp_path / "Utf16.fmu", utf16)
+    check_fmu_archive(fine)
+    with FmuPlant(fine, FAULT_INTERFACE) as plant:
+        assert plant.model_description.modelName == "MaglevFaults"
+
+
+def test_one_open_reads_the_model_description_once(good, monkeypatch):
+    # the archive checks, FMPy's parse and the role resolution happen once per open
+    import fmpy
+
+    opened: list[str] = []
+    real_open = zipfile.ZipFile.open
+
+    def spy_open(self, name, *args, **kwargs):
+        if self.filename == str(good):  # the FMU on disk (FMPy's parse reads a copy in memory)
+            opened.append(getattr(name, "filename", name))
+        return real_open(self, name, *args, **kwargs)
+
+    parses = []
+    real_parse = fmpy.read_model_description
+    monkeypatch.setattr(zipfile.ZipFile, "open", spy_open)
+    monkeypatch.setattr(fmpy, "read_model_description",
+                        lambda *a, **k: parses.append(a) or real_parse(*a, **k))
+    with FmuPlant(good, FAULT_INTERFACE):
+        pass
+    # one read of the archive's entry; FMPy parses those bytes, not the file again
+    assert opened.count("modelDescription.xml") == 1, opened
+    assert len(parses) == 1

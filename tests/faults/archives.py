@@ -87,6 +87,24 @@ def entity_expansion(good: Path, out: Path) -> Path:
     return _rewrite(good, out, lambda n, d: laughs if n == DESCRIPTION else d)
 
 
+def entity_in_utf16(good: Path, out: Path) -> Path:
+    """The good description re-encoded as UTF-16 (with its BOM) with an internal entity used in
+    an attribute: the bytes `<!ENTITY` appear nowhere in the file."""
+    def change(name: str, data: bytes) -> bytes:
+        if name != DESCRIPTION:
+            return data
+        text = data.decode("utf-8")
+        body = text[text.index("<fmiModelDescription"):]
+        body = re.sub(r'description="[^"]*"', 'description="&pwn;"', body, count=1)
+        if "&pwn;" not in body:
+            body = body.replace("<fmiModelDescription", '<fmiModelDescription '
+                                'description="&pwn;"', 1)
+        doc = ('<?xml version="1.0" encoding="UTF-16"?>\n'
+               '<!DOCTYPE fmiModelDescription [<!ENTITY pwn "expanded">]>\n' + body)
+        return doc.encode("utf-16")
+    return _rewrite(good, out, change)
+
+
 def fmi_version(good: Path, out: Path, version: str) -> Path:
     return _rewrite(good, out, lambda n, d: d.replace(b'fmiVersion="2.0"',
                                                       f'fmiVersion="{version}"'.encode())
