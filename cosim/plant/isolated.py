@@ -1,50 +1,59 @@
 """A plant FMU in its own process: a segfault, abort or hang in the FMU stops the run, not
 the master.
 
-`IsolatedPlant` has the interface of `FmuPlant` and runs one in a child process (multiprocessing,
-spawn). The two talk through a pipe: per step one request of packed doubles (t, h, inputs) and
-one reply of packed doubles (outputs); only the rare calls (start, errors) carry JSON. Nothing
-from the child is unpickled, so even an FMU that scribbles on the pipe cannot run code in the
-master. The child appends the FMU's log messages to a file, flushed per line, so the last ones
-survive a crash and are quoted in the error.
+`IsolatedPlant` has the interface of `FmuPlant` and runs one in a child process: the project's
+own program `python -m cosim.plant.server` (not multiprocessing, whose spawn re-imports the
+user's main module: a script without an `if __name__ == "__main__":` guard would run again in
+the child). The two talk through shared memory (cosim.plant.channel): per step one request of
+packed doubles (t, h, inputs) and one reply of packed doubles (outputs); only the rare calls
+(start, errors) carry JSON. Nothing from the child is unpickled, so even an FMU that scribbles
+on the channel cannot run code in the master.
 
-| failure in the child                      | raised in the master                       |
-|-------------------------------------------|--------------------------------------------|
-| a `CosimError` (FMI error status, bad FMU) | the same type with the same message        |
-| the process dies (signal, exit)            | `PlantCrashed`: FMU, FMI call, time, signal |
-| no answer within `timeout_s`               | `PlantTimeout`: FMU, FMI call, time; killed |
-| any other exception (a bug)                | `RuntimeError` with the child's traceback   |
+Each plant has a folder of its own in the temporary folder, the child's TMPDIR: the FMU is
+extracted there, the child appends the FMU's log messages to a file there (flushed per line,
+so the last ones survive a crash and are quoted in the error) and writes its stderr there
+(quoted if it dies). The folder is removed when the plant is closed, crashed or not.
+
+| failure in the child                       | raised in the master                         |
+|--------------------------------------------|----------------------------------------------|
+| a `CosimError` (FMI error status, bad FMU) | the same type with the same message          |
+| the process dies (signal, exit)            | `PlantCrashed`: FMU, FMI call, time, signal  |
+| it dies while starting (before the FMU)    | `PlantCrashed`, quoting what it printed      |
+| no answer within `timeout_s`               | `PlantTimeout`: FMU, FMI call, time; killed  |
+| any other exception (a bug)                | `RuntimeError` with the child's traceback    |
 """
 
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
+import pickle
+import shutil
 import signal
 import struct
+import subprocess
+import sys
 import tempfile
-import traceback
 import weakref
-from multiprocessing.connection import Connection, wait
 from pathlib import Path
 
 import numpy as np
 
+import cosim
 from cosim import errors
 from cosim.errors import CosimError, PlantCrashed, PlantTimeout
 from cosim.plant.adapter import INTERFACES, FmuLog
+from cosim.plant.channel import Channel, PeerGone, create_memory
 from cosim.plant.model_exchange import EVENT_TOL_S
 from cosim.plant.roles import PlantInterface
+from cosim.plant.server import CLOSE, LOAD, OK, OUTPUTS, READY, RESET, START, STEP
 
 DEFAULT_TIMEOUT_S = 10.0
 STARTUP_TIMEOUT_S = 120.0  # a fresh interpreter importing numpy and FMPy, on a busy machine
-
-# requests: one opcode byte, then the payload; replies: b"K" (ok) + payload, or b"E" + JSON
-_LOAD, _START, _STEP, _OUTPUTS, _RESET, _CLOSE = b"L", b"S", b"D", b"Y", b"R", b"C"
-_OK, _ERR, _READY = b"K", b"E", b"H"
+SERVER_MODULE = "cosim.plant.server"
 _ERROR_TYPES = {cls.__name__: cls for cls in vars(errors).values()
                 if isinstance(cls, type) and issubclass(cls, CosimError)}
+_STDERR_CHARS = 2000  # of the child's stderr, quoted when it dies
 
 
 class IsolatedPlant:
@@ -75,31 +84,29 @@ class IsolatedPlant:
         self.time_s = float("nan")
         self._stopped: str | None = None  # why the child is gone, once it is
         self._prefix = "fmi"
-        n_in = len(interface.inputs())
-        self._step_request = struct.Struct(f"<c{2 + n_in}d")
-        self._request_buffer = bytearray(self._step_request.size)
-        fd, log_path = tempfile.mkstemp(prefix="maglev-plant-", suffix=".log")
-        os.close(fd)
-        self._log_path = Path(log_path)
-
-        ctx = multiprocessing.get_context("spawn")
-        self._conn, child_end = ctx.Pipe(duplex=True)
-        self._process = ctx.Process(
-            target=_serve, name=f"plant {self.path.name}", daemon=True,
-            args=(child_end, str(self.path), interface, kind, rtol, instance_name, log_path,
-                  event_tol_s, integrator))
-        self._process.start()
-        child_end.close()  # so that the child's death reads as end-of-file here
-        self._finalizer = weakref.finalize(self, _stop, self._process, self._conn,
-                                           self._log_path)
+        self._step_request = struct.Struct("<c5d")  # STEP, t, h, voltage, rail velocity, mass
+        self._step_reply = struct.Struct(f"<c{len(interface.outputs())}d")
+        self._folder = Path(tempfile.mkdtemp(prefix="maglev-plant-"))
+        self._log_path = self._folder / "fmu.log"
+        self._stderr_path = self._folder / "stderr.txt"
+        self._process, self._channel = _start_server(self._folder, self._log_path,
+                                                     self._stderr_path)
+        self._finalizer = weakref.finalize(self, _stop, self._process, self._channel,
+                                           self._folder)
+        settings = dict(fmu_path=str(self.path.absolute()), interface=interface, kind=kind,
+                        rtol=rtol, instance_name=instance_name, event_tol_s=event_tol_s,
+                        integrator=integrator)
         try:
             self._wait_until_ready()
-            reply = self._call(_LOAD, b"", "loading (extract, load the library, Instantiate)")
+            reply = self._call(LOAD, pickle.dumps(settings),
+                               "loading (extract, load the library, Instantiate)")
         except BaseException:
-            self._stopped = "failed to load"
+            self._stopped = self._stopped or "failed to load"
             self._finalizer()  # end the child now, not whenever this object is collected
             raise
         self._prefix = "fmi" + json.loads(reply)["fmi_version"][0]
+        self._step_call = (f"step ({self._prefix}DoStep)" if kind == "cs" else
+                           f"step (Model Exchange integration, {self._prefix}GetDerivatives)")
 
     # -- the FmuPlant interface ----------------------------------------------------------------
 
@@ -110,27 +117,33 @@ class IsolatedPlant:
         payload = json.dumps({"start_s": start_s, "inputs": np.asarray(inputs_si).tolist(),
                               "parameters": parameters}).encode()
         p = self._prefix
-        reply = self._call(_START, payload, f"initialisation ({p}EnterInitializationMode, "
+        reply = self._call(START, payload, f"initialisation ({p}EnterInitializationMode, "
                            f"{p}ExitInitializationMode)")
         return np.frombuffer(reply, dtype="<f8").copy()
 
     def step(self, t_s: float, step_s: float, inputs_si: np.ndarray) -> np.ndarray:
         """Hold inputs over [t, t + h], advance, and return the SI outputs at t + h."""
         self.time_s = t_s
-        self._step_request.pack_into(self._request_buffer, 0, _STEP, t_s, step_s, *inputs_si)
-        call = (f"step ({self._prefix}DoStep)" if self.kind == "cs" else
-                f"step (Model Exchange integration, {self._prefix}GetDerivatives)")
-        reply = self._call(None, self._request_buffer, call)
-        self.time_s = t_s + step_s
-        return np.frombuffer(reply, dtype="<f8").copy()
+        if self._stopped is not None:
+            raise self._gone()
+        channel = self._channel
+        mass = inputs_si[2] if len(inputs_si) > 2 else 0.0  # ignored by a plant without one
+        self._step_request.pack_into(channel.view, channel.out_at, STEP, t_s, step_s,
+                                     inputs_si[0], inputs_si[1], mass)
+        n = self._exchange(self._step_request.size, self._step_call)
+        reply = self._step_reply
+        if n == reply.size and channel.view[channel.in_at] == OK[0]:
+            self.time_s = t_s + step_s
+            return np.array(reply.unpack_from(channel.view, channel.in_at)[1:])
+        raise self._failure(n)
 
     def outputs(self) -> np.ndarray:
-        reply = self._call(_OUTPUTS, b"", f"reading outputs ({self._prefix}GetReal)")
+        reply = self._call(OUTPUTS, b"", f"reading outputs ({self._prefix}GetReal)")
         return np.frombuffer(reply, dtype="<f8").copy()
 
     def reset(self) -> None:
         """Back to the instantiated state (fmiReset), ready for another `start`."""
-        self._call(_RESET, b"", f"reset ({self._prefix}Reset)")
+        self._call(RESET, b"", f"reset ({self._prefix}Reset)")
 
     @property
     def log(self) -> FmuLog:
@@ -145,13 +158,13 @@ class IsolatedPlant:
 
     @property
     def alive(self) -> bool:
-        return self._process.is_alive()
+        return self._process.poll() is None
 
     def close(self) -> None:
         """Terminate and free the FMU, then end the child (killed if it does not answer)."""
         if self._stopped is None:
             try:
-                self._call(_CLOSE, b"", f"close ({self._prefix}Terminate, "
+                self._call(CLOSE, b"", f"close ({self._prefix}Terminate, "
                            f"{self._prefix}FreeInstance)")
             except CosimError:
                 pass  # closing a broken FMU: the child is gone or killed either way
@@ -166,48 +179,86 @@ class IsolatedPlant:
 
     # -- the channel ------------------------------------------------------------------------
 
-    def _call(self, op: bytes | None, payload: bytes | bytearray, what: str) -> bytes:
-        name = self.path.name
+    def _call(self, op: bytes, payload: bytes, what: str) -> bytes:
         if self._stopped is not None:
-            raise PlantCrashed(f"{name}: the plant process is no longer running "
-                               f"({self._stopped}); open the plant again")
-        try:
-            self._conn.send_bytes(payload if op is None else op + payload)
-            # poll on the pipe alone: the child's death closes its end, which reads as
-            # end-of-file here (a selector over pipe and sentinel cost ~20 µs per call)
-            ready = self._conn.poll(self.timeout_s)
-            if not ready:
-                self._kill()
-                self._stopped = f"killed after {what} hung"
-                raise self._error(PlantTimeout, (
-                    f"{name}: no answer from {what}{self._at()} within "
-                    f"{self.timeout_s:g} s; the plant process was killed (raise the timeout "
-                    "if the FMU is only slow)"))
-            reply = self._conn.recv_bytes()
-        except (EOFError, BrokenPipeError, ConnectionResetError):
-            self._process.join(1.0)
-            how = _describe_exit(self._process.exitcode)
-            self._stopped = how
-            raise self._error(PlantCrashed, (
-                f"{name}: the plant process {how} during {what}{self._at()}; "
-                "the master is unaffected")) from None
-        if reply[:1] == _OK:
+            raise self._gone()
+        channel = self._channel
+        message = op + payload
+        channel.view[channel.out_at:channel.out_at + len(message)] = message
+        n = self._exchange(len(message), what)
+        reply = bytes(channel.view[channel.in_at:channel.in_at + n])
+        if reply[:1] == OK:
             return reply[1:]
-        raise _rebuild_error(reply[1:], name)
+        raise _rebuild_error(reply[1:], self.path.name)
+
+    def _exchange(self, n: int, what: str) -> int:
+        """Send the request of `n` bytes written in the out area; the reply's length, or the
+        error for a child that died or hung."""
+        channel = self._channel
+        try:
+            channel.announce(n)
+            got = channel.wait(self.timeout_s)
+        except PeerGone:
+            got = None
+            self._crashed(what)
+        if got is None:
+            self._kill()
+            self._stopped = f"killed after {what} hung"
+            raise self._error(PlantTimeout, (
+                f"{self.path.name}: no answer from {what}{self._at()} within "
+                f"{self.timeout_s:g} s; the plant process was killed (raise the timeout "
+                "if the FMU is only slow)"))
+        return got
+
+    def _crashed(self, what: str) -> None:
+        try:
+            self._process.wait(1.0)
+        except subprocess.TimeoutExpired:
+            pass
+        how = _describe_exit(self._process.returncode)
+        self._stopped = how
+        said = self._stderr_tail()
+        raise self._error(PlantCrashed, (
+            f"{self.path.name}: the plant process {how} during {what}{self._at()}; "
+            "the master is unaffected" + (f"; it printed:\n{said}" if said else "")))
+
+    def _failure(self, n: int) -> Exception:
+        channel = self._channel
+        reply = bytes(channel.view[channel.in_at:channel.in_at + n])
+        if reply[:1] == OK:
+            return PlantCrashed(f"{self.path.name}: the plant process sent a garbled reply")
+        return _rebuild_error(reply[1:], self.path.name)
+
+    def _gone(self) -> PlantCrashed:
+        return PlantCrashed(f"{self.path.name}: the plant process is no longer running "
+                            f"({self._stopped}); open the plant again")
 
     def _wait_until_ready(self) -> None:
         """The interpreter's start-up is not the FMU's: it is not charged to timeout_s."""
-        if wait([self._conn, self._process.sentinel], STARTUP_TIMEOUT_S):
+        channel = self._channel
+        try:
+            n = channel.wait(STARTUP_TIMEOUT_S)
+        except PeerGone:
+            n = None
             try:
-                if self._conn.recv_bytes() == _READY:
-                    return
-            except EOFError:
+                self._process.wait(5.0)
+            except subprocess.TimeoutExpired:
                 pass
+        if n is not None and bytes(channel.view[channel.in_at:channel.in_at + n]) == READY:
+            return
+        exited = self._process.poll() is not None
         self._kill()
         self._stopped = "did not start"
-        raise self._error(PlantCrashed, (
-            f"{self.path.name}: the plant process did not start within {STARTUP_TIMEOUT_S:g} s "
-            f"({_describe_exit(self._process.exitcode)})"))
+        said = self._stderr_tail()
+        if exited:
+            message = (f"{self.path.name}: the plant process ({sys.executable} -m "
+                       f"{SERVER_MODULE}) {_describe_exit(self._process.returncode)} while "
+                       "starting, before it loaded the FMU")
+        else:
+            message = (f"{self.path.name}: the plant process ({sys.executable} -m "
+                       f"{SERVER_MODULE}) did not start within {STARTUP_TIMEOUT_S:g} s")
+        raise PlantCrashed(message + (f"; it printed:\n{said}" if said else
+                                      "; it printed nothing"))
 
     def _error(self, cls: type[CosimError], message: str) -> CosimError:
         log = self._log_lines()[-5:]
@@ -220,7 +271,10 @@ class IsolatedPlant:
 
     def _kill(self) -> None:
         self._process.kill()
-        self._process.join(5.0)
+        try:
+            self._process.wait(5.0)
+        except subprocess.TimeoutExpired:
+            pass
 
     def _log_lines(self) -> list[str]:
         try:
@@ -228,6 +282,41 @@ class IsolatedPlant:
         except OSError:
             return []
         return [json.loads(line) for line in text.splitlines() if line.startswith('"')]
+
+    def _stderr_tail(self) -> str:
+        try:
+            text = self._stderr_path.read_text(errors="replace")
+        except OSError:
+            return ""
+        return text.strip()[-_STDERR_CHARS:]
+
+
+def _start_server(folder: Path, log_path: Path, stderr_path: Path
+                  ) -> tuple[subprocess.Popen, Channel]:
+    """Start `python -m cosim.plant.server` with the channel's memory and pipes; the child's
+    TMPDIR is `folder`, and its stdout and stderr go to `stderr_path`."""
+    memory = create_memory()
+    to_child_r, to_child_w = os.pipe()
+    to_master_r, to_master_w = os.pipe()
+    env = dict(os.environ, TMPDIR=str(folder))
+    # the cosim this master runs (a checkout, an install), whatever the user's sys.path was
+    root = str(Path(cosim.__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = os.pathsep.join([root] + ([env["PYTHONPATH"]] if env.get(
+        "PYTHONPATH") else []))
+    try:
+        with open(stderr_path, "wb") as stderr:
+            # -P: not the working folder first on sys.path (a user's numpy.py, say)
+            process = subprocess.Popen(
+                [sys.executable, "-P", "-m", SERVER_MODULE, str(memory), str(to_child_r),
+                 str(to_master_w), str(log_path)],
+                stdin=subprocess.DEVNULL, stdout=stderr, stderr=stderr, env=env,
+                pass_fds=(memory, to_child_r, to_master_w), start_new_session=False)
+        channel = Channel(memory, to_master_r, to_child_w, master=True)
+    finally:
+        # the child's ends: its death then reads as end-of-file here
+        for fd in (memory, to_child_r, to_master_w):
+            os.close(fd)
+    return process, channel
 
 
 def _describe_exit(exitcode: int | None) -> str:
@@ -256,107 +345,19 @@ def _rebuild_error(payload: bytes, fmu_name: str) -> Exception:
     return error
 
 
-def _stop(process: multiprocessing.process.BaseProcess, conn: Connection, log_path: Path) -> None:
-    """End the child (it exits by itself after close; kill it otherwise) and reap it."""
-    conn.close()
-    process.join(2.0)
-    if process.is_alive():
-        process.kill()
-        process.join(5.0)
-    log_path.unlink(missing_ok=True)
-
-
-# -- the child ------------------------------------------------------------------------------
-
-class _FileLog(FmuLog):
-    """FmuLog that also appends each message to a file at once, so that it outlives a crash."""
-
-    def __init__(self, path: str) -> None:
-        super().__init__()
-        self._file = open(path, "w", buffering=1, encoding="utf-8")
-
-    def add(self, status: int, category: bytes | None, message: bytes | None) -> None:
-        super().add(status, category, message)
-        self._file.write(json.dumps(self.messages[-1]) + "\n")
-
-    def extend(self, messages: list[str]) -> None:
-        self.messages += messages
-        self._file.writelines(json.dumps(m) + "\n" for m in messages)
-
-    def clear(self) -> None:
-        self.messages.clear()
-        self._file.seek(0)
-        self._file.truncate()
-
-
-def _die_with_parent() -> None:
-    """Linux: have the kernel kill this process if the master dies (no orphaned hung FMUs)."""
+def _stop(process: subprocess.Popen, channel: Channel, folder: Path) -> None:
+    """End the child (it exits by itself after close, or when its channel closes; killed
+    otherwise), reap it, and remove its folder: the extracted FMU, its log, its stderr."""
+    channel.close()
     try:
-        import ctypes
-
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-
-
-def _serve(conn: Connection, fmu_path: str, interface: PlantInterface, kind: str, rtol: float,
-           instance_name: str, log_path: str, event_tol_s: float, integrator: str) -> None:
-    """The child's loop: answer requests until close or end-of-file."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the master's to handle
-    _die_with_parent()
-    from cosim.plant.adapter import FmuPlant
-
-    log = _FileLog(log_path)
-    plant: FmuPlant | None = None
-    n_in = len(interface.inputs())
-    inputs = np.empty(n_in)
-    conn.send_bytes(_READY)
-    while True:
+        process.wait(2.0)
+    except subprocess.TimeoutExpired:
+        process.kill()
         try:
-            request = conn.recv_bytes()
-        except (EOFError, OSError):
-            break
-        op = request[:1]
-        try:
-            if op == _STEP:
-                assert plant is not None
-                values = np.frombuffer(request, dtype="<f8", offset=1)
-                inputs[:] = values[2:]
-                reply = plant.step(float(values[0]), float(values[1]), inputs).tobytes()
-            elif op == _LOAD:
-                plant = FmuPlant(fmu_path, interface, kind=kind, rtol=rtol,
-                                 instance_name=instance_name, event_tol_s=event_tol_s,
-                                 integrator=integrator)
-                log.extend(plant.log.messages)  # anything logged while instantiating
-                plant.log = log
-                reply = json.dumps({"fmi_version": plant.fmi_version}).encode()
-            elif op == _START:
-                assert plant is not None
-                args = json.loads(request[1:])
-                reply = plant.start(args["start_s"], np.array(args["inputs"], dtype=float),
-                                    args["parameters"]).tobytes()
-            elif op == _OUTPUTS:
-                assert plant is not None
-                reply = plant.outputs().tobytes()
-            elif op == _RESET:
-                assert plant is not None
-                plant.reset()
-                log.clear()
-                reply = b""
-            elif op == _CLOSE:
-                if plant is not None:
-                    plant.close()
-                conn.send_bytes(_OK)
-                break
-            else:
-                raise ValueError(f"unknown request {op!r}")
-            conn.send_bytes(_OK + reply)
-        except Exception as e:  # every failure goes back to the master, which decides
-            conn.send_bytes(_ERR + json.dumps({
-                "type": type(e).__name__ if isinstance(e, CosimError) else "",
-                "message": str(e), "time_s": getattr(e, "time_s", None),
-                "traceback": traceback.format_exc()}).encode())
-    conn.close()
+            process.wait(5.0)
+        except subprocess.TimeoutExpired:
+            pass
+    shutil.rmtree(folder, ignore_errors=True)
 
 
 __all__ = ["DEFAULT_TIMEOUT_S", "INTERFACES", "IsolatedPlant"]

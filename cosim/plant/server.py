@@ -1,0 +1,161 @@
+"""The isolated plant's process: `python -m cosim.plant.server MEMORY_FD WAIT_FD WAKE_FD LOG`.
+
+cosim.plant.isolated starts this module as a program of its own, not through multiprocessing,
+so the child never imports the user's main module: a script without an `if __name__ ==
+"__main__":` guard, a notebook and `python -c` all work alike. It opens one `FmuPlant` when
+asked and answers requests over the shared memory channel (cosim.plant.channel) until it is
+closed or the master's end of the channel closes.
+
+Requests: one opcode byte, then the payload; the first (load) carries the plant's settings,
+pickled by the master (the child trusts its parent; nothing goes the other way as a pickle).
+Replies: b"K" and the payload, or b"E" and a JSON error. The FMU's log goes to the LOG file,
+flushed per line, so that the last messages survive a crash; whatever the FMU prints goes to
+the process's stderr (a file the master quotes if the process dies).
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import signal
+import struct
+import sys
+import traceback
+
+import numpy as np
+
+from cosim.errors import CosimError
+from cosim.plant.channel import Channel, PeerGone
+from cosim.plant.log import FmuLog
+
+LOAD, START, STEP, OUTPUTS, RESET, CLOSE = b"L", b"S", b"D", b"Y", b"R", b"C"
+OK, ERR, READY = b"K", b"E", b"H"
+_TRACEBACK_CHARS = 20_000  # of a bug's traceback in an error reply (it has to fit the channel)
+
+
+def _die_with_parent() -> None:
+    """Linux: have the kernel kill this process if the master dies (no orphaned hung FMUs)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+class _FileLog(FmuLog):
+    """FmuLog that also appends each message to a file at once, so that it outlives a crash
+    of the process."""
+
+    def __init__(self, path: str) -> None:
+        super().__init__()
+        self._file = open(path, "w", buffering=1, encoding="utf-8")
+
+    def add(self, status: int, category: bytes | None, message: bytes | None) -> None:
+        super().add(status, category, message)
+        self._file.write(json.dumps(self.messages[-1]) + "\n")
+
+    def extend(self, messages: list[str]) -> None:
+        self.messages += messages
+        self._file.writelines(json.dumps(m) + "\n" for m in messages)
+
+    def clear(self) -> None:
+        self.messages.clear()
+        self._file.seek(0)
+        self._file.truncate()
+
+
+class _Server:
+    def __init__(self, channel: Channel, log_path: str) -> None:
+        self.channel = channel
+        self.log = _FileLog(log_path)
+        self.plant = None
+        self.step_request: struct.Struct | None = None
+        self.step_reply: struct.Struct | None = None
+
+    def serve(self) -> None:
+        """Answer requests until close or end-of-file."""
+        channel = self.channel
+        view = channel.view
+        channel.send(READY)
+        while True:
+            try:
+                n = channel.wait(None)
+            except PeerGone:
+                break
+            at = channel.in_at
+            op = bytes(view[at:at + 1])
+            try:
+                if op == STEP:  # the hot path: doubles in, doubles out, in place
+                    t, h, *inputs = self.step_request.unpack_from(view, at + 1)
+                    outputs = self.plant.step_values(t, h, *inputs)
+                    self.step_reply.pack_into(view, channel.out_at, OK, *outputs)
+                    channel.announce(self.step_reply.size)
+                    continue
+                reply = self._rare(op, bytes(view[at + 1:at + n]))
+                if reply is None:  # closed
+                    channel.send(OK)
+                    break
+            except PeerGone:
+                break
+            except Exception as e:  # every failure goes back to the master, which decides
+                reply_error = json.dumps({
+                    "type": type(e).__name__ if isinstance(e, CosimError) else "",
+                    "message": str(e), "time_s": getattr(e, "time_s", None),
+                    "traceback": traceback.format_exc()[-_TRACEBACK_CHARS:]}).encode()
+                try:
+                    channel.send(ERR + reply_error)
+                except PeerGone:
+                    break
+                continue
+            try:
+                channel.send(OK + reply)
+            except PeerGone:
+                break
+        if self.plant is not None:  # the master is gone without closing: free the FMU
+            self.plant.close()
+
+    def _rare(self, op: bytes, payload: bytes) -> bytes | None:
+        if op == LOAD:
+            from cosim.plant.adapter import FmuPlant
+
+            settings = pickle.loads(payload)
+            plant = FmuPlant(**settings)
+            self.log.extend(plant.log.messages)  # anything logged while instantiating
+            plant.log = self.log
+            self.plant = plant
+            # step_values takes (t, h, voltage, rail velocity, mass): a plant without a mass
+            # input is sent a zero there, which it ignores
+            self.step_request = struct.Struct("<5d")
+            self.step_reply = struct.Struct(f"<c{len(settings['interface'].outputs())}d")
+            return json.dumps({"fmi_version": plant.fmi_version}).encode()
+        plant = self.plant
+        if plant is None:
+            raise ValueError(f"request {op!r} before the plant was loaded")
+        if op == START:
+            args = json.loads(payload)
+            return plant.start(args["start_s"], np.array(args["inputs"], dtype=float),
+                               args["parameters"]).tobytes()
+        if op == OUTPUTS:
+            return plant.outputs().tobytes()
+        if op == RESET:
+            plant.reset()
+            self.log.clear()
+            return b""
+        if op == CLOSE:
+            plant.close()
+            self.plant = None
+            return None
+        raise ValueError(f"unknown request {op!r}")
+
+
+def main(argv: list[str]) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the master's to handle
+    _die_with_parent()
+    memory_fd, wait_fd, wake_fd = (int(a) for a in argv[:3])
+    channel = Channel(memory_fd, wait_fd, wake_fd, master=False)
+    _Server(channel, argv[3]).serve()
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
