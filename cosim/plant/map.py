@@ -98,6 +98,8 @@ class _Where:
 def load_plant_map(path: str | Path, fmu: str | Path | None = None) -> PlantMap:
     """Read and check a plant map; `fmu` (e.g. from --plant) overrides [plant].fmu."""
     path = Path(path)
+    if path.is_dir():
+        raise PlantError(f"plant map {path} is a directory, not a plant map: give the .toml file")
     if not path.is_file():
         raise PlantError(f"plant map {path} does not exist: check the path")
     text = path.read_text()

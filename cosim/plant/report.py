@@ -2,7 +2,9 @@
 
 The archive and model description are checked first (cosim.plant.check); if they pass, the FMU
 is loaded and instantiated in a child process (cosim.plant.load), as a run would open it, and
-what that says (a refusal, a crash, the FMU's own log) is part of the report.
+what that says (a refusal, a crash, the FMU's own log) is part of the report. A file that is
+not a readable FMU at all (missing, a directory, not a ZIP) has no table: its one problem is
+the command's error.
 """
 
 from __future__ import annotations
@@ -63,6 +65,8 @@ def check_plant_command(target: Path, interface: str | None) -> int:
     else:
         raise PlantError(f"{target} is neither a plant map (.toml) nor an FMU: check the path")
     report = inspect_plant(fmu, plant, kind)
+    if report.archive is None:  # missing, a directory, not a readable FMU: nothing to tabulate
+        raise PlantError(report.problems[0])
     load = None
     if report.ok:  # a run would open it: do so, where a crash cannot take the checker down
         load = load_in_child(fmu, plant, kind, timeout_s=timeout_s)

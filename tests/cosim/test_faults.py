@@ -5,6 +5,10 @@ from __future__ import annotations
 
 import contextlib
 import io
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from plant_maps import project_map
 
+import cosim
 from cosim.cli import main
 from cosim.plant import FmuPlant
 from cosim.plant.isolated import IsolatedPlant
@@ -166,26 +171,67 @@ def run_arguments(draw) -> list[str]:
 @settings(max_examples=30, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(args=run_arguments())
-def test_every_cli_outcome_is_an_exit_code_not_a_traceback(tmp_path, args):
+def test_every_cli_outcome_is_an_exit_code_and_a_refusal_is_one_line(tmp_path, args):
+    # in-process, so an exception other than SystemExit fails the test by itself (a traceback
+    # is never printed here: the subprocess tests below look for that)
     stderr = io.StringIO()
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(stderr):
         try:
             code = main([*args, "--out", str(tmp_path / "run"), "--no-plot"])
-        except SystemExit as e:  # argparse
+        except SystemExit as e:  # argparse: its usage, then one error line
             code = e.code
+            assert code == 2 and stderr.getvalue().splitlines()[-1].startswith(
+                "maglev-cosim run: error: "), stderr.getvalue()
+            return
     assert code in (0, 1, 2), (args, code)
-    assert "Traceback" not in stderr.getvalue()
+    if code == 2:  # a bad value: one line naming the option
+        assert stderr.getvalue().startswith("maglev-cosim run: error: "), stderr.getvalue()
+        assert len(stderr.getvalue().strip().splitlines()) == 1, stderr.getvalue()
+
+
+def cli(*args: str, cwd: Path, env: dict | None = None) -> subprocess.CompletedProcess:
+    """The CLI as a user runs it: a process of its own, where a traceback would be printed."""
+    env = {**os.environ, "PYTHONPATH": str(Path(cosim.__file__).parent.parent), **(env or {})}
+    return subprocess.run([sys.executable, "-m", "cosim", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+def assert_one_error_line(p: subprocess.CompletedProcess, command: str, *parts: str) -> None:
+    assert p.returncode == 2, (p.stdout, p.stderr)
+    assert "Traceback" not in p.stderr
+    assert p.stdout == ""
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"maglev-cosim {command}: error: "), lines
+    for part in parts:
+        assert part in lines[0], lines[0]
 
 
 @pytest.mark.parametrize("args", [["--stop", "inf"], ["--stop", "1e308"],
                                   ["--step", "1e-300", "--stop", "0.01"],
                                   ["--stop", "0.01", "--scenario", "random", "--seed", "-5"]])
 def test_extreme_cli_values_are_config_errors(tmp_path, args):
-    stderr = io.StringIO()
-    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(stderr):
-        code = main(["run", *args, "--out", str(tmp_path / "run"), "--no-plot"])
-    assert code == 2
-    assert len(stderr.getvalue().strip().splitlines()) == 1
+    p = cli("run", *args, "--out", str(tmp_path / "run"), "--no-plot", cwd=tmp_path)
+    assert_one_error_line(p, "run")
+
+
+@pytest.mark.parametrize("option,name", [("--plant", "plant.fmu"), ("--plant", "plain"),
+                                         ("--plant-map", "map.toml"), ("--plant-map", "plain")])
+def test_a_directory_given_as_fmu_or_map_is_named_a_directory(tmp_path, option, name):
+    folder = tmp_path / name
+    folder.mkdir()
+    p = cli("run", option, str(folder), "--stop", "0.01", "--no-plot", "--out",
+            str(tmp_path / "run"), cwd=tmp_path)
+    assert_one_error_line(p, "run", str(folder), "is a directory")
+
+
+@pytest.mark.parametrize("target", ["missing.fmu", "folder.fmu", "notzip.fmu"])
+def test_check_plant_on_a_file_that_is_no_fmu_is_one_line(tmp_path, target):
+    (tmp_path / "folder.fmu").mkdir()
+    (tmp_path / "notzip.fmu").write_text("<html>404</html>")
+    p = cli("check-plant", str(tmp_path / target), cwd=tmp_path)
+    expected = {"missing.fmu": "does not exist", "folder.fmu": "is a directory",
+                "notzip.fmu": "is not a readable FMU"}[target]
+    assert_one_error_line(p, "check-plant", target, expected)
 
 
 # -- the user's view: the CLI with --isolate and a plant map ---------------------------------
@@ -193,8 +239,6 @@ def test_extreme_cli_values_are_config_errors(tmp_path, args):
 @pytest.mark.parametrize("how", ["flag", "map"])
 def test_cli_isolated_crash_exits_1_and_keeps_a_truncated_result(faulty, tmp_path, how):
     import json
-    import subprocess
-    import sys
 
     parameters = "\n".join(f"{k} = {v}" for k, v in fault_parameters("segfault", FAULT_S).items())
     plant_map = tmp_path / "faulty.toml"
@@ -203,11 +247,13 @@ def test_cli_isolated_crash_exits_1_and_keeps_a_truncated_result(faulty, tmp_pat
     out = tmp_path / "run"
     args = ["run", "--plant-map", str(plant_map), "--scenario", "none", "--stop", "0.1",
             "--no-plot", "--out", str(out)] + (["--isolate"] if how == "flag" else [])
-    p = subprocess.run([sys.executable, "-m", "cosim", *args], capture_output=True, text=True,
-                       timeout=300)
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    p = cli(*args, cwd=tmp_path, env={"TMPDIR": str(temp)})
     assert p.returncode == 1, p.stderr
     assert "Traceback" not in p.stderr and "SIGSEGV" in p.stderr
     rows = np.loadtxt(out / "result.csv", delimiter=",", skiprows=1)
     assert len(rows) == ROWS_TO_FAULT  # every row up to the last good step, nothing after
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "error" and "SIGSEGV" in summary["error"]
+    assert list(temp.iterdir()) == []  # the crashed child's extracted FMU and log are gone

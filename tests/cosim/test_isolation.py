@@ -4,14 +4,19 @@ of the master."""
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 from faults import CRASH_IN_INSTANTIATE, FAULT_INTERFACE, fault_fmus_in, fault_parameters
 
+import cosim
 from cosim.errors import PlantCrashed, PlantError, PlantTimeout, SimulationError
-from cosim.plant import FmuPlant
+from cosim.plant import FmuPlant, isolated
 from cosim.plant.isolated import IsolatedPlant
 from cosim.plant.roles import Signal, own_plant_interface
 from cosim.run import run_on
@@ -149,3 +154,70 @@ def test_reset_reuses_the_child_for_another_run(fmus):
         assert p.pid == pid
     np.testing.assert_array_equal(runs[0], runs[1])
     assert runs[0][-1][1] > PAPER.Io  # more voltage, more current: the run did something
+
+
+GUARDLESS_SCRIPT = """\
+import cosim
+
+result = cosim.run(stop_s=0.1, isolate=True, plot=False)
+print("status", result.trajectory.status, result.trajectory.steps)
+"""
+
+
+@pytest.mark.parametrize("how", ["script", "-c"])
+def test_a_script_without_a_main_guard_runs_isolated(tmp_path, how):
+    # the child is `python -m cosim.plant.server`: it never imports the user's main module, so
+    # a top-level call (as most first scripts are written) is not run again in the child
+    script = tmp_path / "first.py"
+    script.write_text(GUARDLESS_SCRIPT)
+    args = [str(script)] if how == "script" else ["-c", GUARDLESS_SCRIPT]
+    env = dict(os.environ, PYTHONPATH=str(Path(cosim.__file__).parent.parent))
+    p = subprocess.run([sys.executable, *args], cwd=tmp_path, env=env, capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.splitlines() == ["status completed 101"]  # t = 0, 1 ms, ..., 100 ms
+    assert "Traceback" not in p.stderr
+
+
+def test_a_child_that_fails_to_start_says_what_it_printed(fmus, monkeypatch):
+    # a start-up failure is reported at once with the child's own words, not as a timeout
+    monkeypatch.setattr(isolated, "SERVER_MODULE", "cosim.plant.no_such_server")
+    with pytest.raises(PlantCrashed) as e:
+        IsolatedPlant(fmus.fmi2, own_plant_interface(PAPER))
+    message = str(e.value)
+    assert message.startswith(f"{fmus.fmi2.name}: the plant process (")
+    assert "exited with status 1 while starting, before it loaded the FMU; it printed:" in message
+    assert "No module named cosim.plant.no_such_server" in message
+    assert "within" not in message
+
+
+def _cpu_ticks(pid: int) -> int:
+    """utime + stime of a process, in clock ticks (proc(5), fields 14 and 15)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return int(fields[11]) + int(fields[12])
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+def test_an_idle_isolated_plant_uses_no_cpu(fmus):
+    # between runs the child sleeps on its channel; a spinning child would use ~100 ticks/s
+    with IsolatedPlant(fmus.fmi2, own_plant_interface(PAPER)) as p:
+        p.start(0.0, np.array([PAPER.Vo, 0.0, PAPER.Ms]))
+        p.step(0.0, STEP_S, np.array([PAPER.Vo, 0.0, PAPER.Ms]))
+        before = _cpu_ticks(p.pid)
+        time.sleep(1.0)
+        used = _cpu_ticks(p.pid) - before
+        assert p.alive
+    assert used <= 2, f"{used} clock ticks in 1 s while idle"
+
+
+def test_a_crash_leaves_no_extracted_fmu_behind(faulty, tmp_path, monkeypatch):
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    monkeypatch.setenv("TMPDIR", str(temp))
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
+    plant = IsolatedPlant(faulty.fmu, FAULT_INTERFACE)
+    assert list(temp.glob("**/maglev-fmu-*"))  # extracted while it runs
+    with pytest.raises(PlantCrashed):
+        drive(plant, "segfault")
+    plant.close()
+    assert list(temp.iterdir()) == []
