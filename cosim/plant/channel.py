@@ -79,13 +79,17 @@ class Channel:
 
     # -- sending ---------------------------------------------------------------------------
 
-    def send(self, message: bytes | bytearray) -> None:
-        """Copy `message` into the out area and announce it."""
+    def write(self, message: bytes | bytearray) -> int:
+        """Copy `message` into the out area (not announced yet); its length."""
         n = len(message)
         if n > CAPACITY:
             raise ValueError(f"a message of {n} bytes does not fit the channel ({CAPACITY})")
         self.view[self.out_at:self.out_at + n] = message
-        self.announce(n)
+        return n
+
+    def send(self, message: bytes | bytearray) -> None:
+        """Copy `message` into the out area and announce it."""
+        self.announce(self.write(message))
 
     def announce(self, n: int) -> None:
         """The out area holds a message of `n` bytes (written in place): number it, and wake

@@ -93,7 +93,7 @@ class IsolatedPlant:
                                                      self._stderr_path)
         self._finalizer = weakref.finalize(self, _stop, self._process, self._channel,
                                            self._folder)
-        settings = dict(fmu_path=str(self.path.absolute()), interface=interface, kind=kind,
+        settings = dict(fmu_path=str(self.path), interface=interface, kind=kind,
                         rtol=rtol, instance_name=instance_name, event_tol_s=event_tol_s,
                         integrator=integrator)
         try:
@@ -183,9 +183,7 @@ class IsolatedPlant:
         if self._stopped is not None:
             raise self._gone()
         channel = self._channel
-        message = op + payload
-        channel.view[channel.out_at:channel.out_at + len(message)] = message
-        n = self._exchange(len(message), what)
+        n = self._exchange(channel.write(op + payload), what)
         reply = bytes(channel.view[channel.in_at:channel.in_at + n])
         if reply[:1] == OK:
             return reply[1:]
@@ -293,8 +291,9 @@ class IsolatedPlant:
 
 def _start_server(folder: Path, log_path: Path, stderr_path: Path
                   ) -> tuple[subprocess.Popen, Channel]:
-    """Start `python -m cosim.plant.server` with the channel's memory and pipes; the child's
-    TMPDIR is `folder`, and its stdout and stderr go to `stderr_path`."""
+    """Start `python -m cosim.plant.server` with the channel's memory and pipes, in this
+    process's working folder (a relative FMU path means the same there); the child's TMPDIR is
+    `folder`, and its stdout and stderr go to `stderr_path`."""
     memory = create_memory()
     to_child_r, to_child_w = os.pipe()
     to_master_r, to_master_w = os.pipe()

@@ -25,12 +25,14 @@ import traceback
 import numpy as np
 
 from cosim.errors import CosimError
-from cosim.plant.channel import Channel, PeerGone
+from cosim.plant.channel import CAPACITY, Channel, PeerGone
 from cosim.plant.log import FmuLog
 
 LOAD, START, STEP, OUTPUTS, RESET, CLOSE = b"L", b"S", b"D", b"Y", b"R", b"C"
 OK, ERR, READY = b"K", b"E", b"H"
-_TRACEBACK_CHARS = 20_000  # of a bug's traceback in an error reply (it has to fit the channel)
+# an error reply has to fit the channel (CAPACITY bytes; JSON takes up to 12 bytes a char)
+_TRACEBACK_CHARS = 20_000
+_MESSAGE_CHARS = CAPACITY // 16
 
 
 def _die_with_parent() -> None:
@@ -99,9 +101,12 @@ class _Server:
             except PeerGone:
                 break
             except Exception as e:  # every failure goes back to the master, which decides
+                message = str(e)
+                if len(message) > _MESSAGE_CHARS:  # an FMU's log line can be any length
+                    message = message[:_MESSAGE_CHARS] + " [... cut: too long for the channel]"
                 reply_error = json.dumps({
                     "type": type(e).__name__ if isinstance(e, CosimError) else "",
-                    "message": str(e), "time_s": getattr(e, "time_s", None),
+                    "message": message, "time_s": getattr(e, "time_s", None),
                     "traceback": traceback.format_exc()[-_TRACEBACK_CHARS:]}).encode()
                 try:
                     channel.send(ERR + reply_error)

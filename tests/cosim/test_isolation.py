@@ -121,9 +121,11 @@ def test_an_fmi_error_comes_back_as_the_same_simulation_error(faulty, fault):
     assert f"fmi2DoStep returns {fault.title()} at t = {FAULT_S} s" in str(iso.value)
 
 
-def test_a_plant_error_in_the_child_is_the_same_plant_error(faulty, tmp_path):
+def test_a_plant_error_in_the_child_is_the_same_plant_error(faulty, tmp_path, monkeypatch):
     wrong = FAULT_INTERFACE.__class__(**{**FAULT_INTERFACE.__dict__, "gap": Signal("gap_mm")})
-    for args in [(tmp_path / "missing.fmu", FAULT_INTERFACE), (faulty.fmu, wrong)]:
+    monkeypatch.chdir(tmp_path)  # a relative path names the same file in the child
+    for args in [(tmp_path / "missing.fmu", FAULT_INTERFACE), (Path("missing.fmu"),
+                 FAULT_INTERFACE), (faulty.fmu, wrong)]:
         with pytest.raises(PlantError) as local:
             FmuPlant(*args)
         with pytest.raises(PlantError) as iso:
