@@ -89,8 +89,13 @@ class IsolatedPlant:
         self._folder = Path(tempfile.mkdtemp(prefix="maglev-plant-"))
         self._log_path = self._folder / "fmu.log"
         self._stderr_path = self._folder / "stderr.txt"
-        self._process, self._channel = _start_server(self._folder, self._log_path,
-                                                     self._stderr_path)
+        try:
+            self._process, self._channel = _start_server(self._folder, self._log_path,
+                                                         self._stderr_path)
+        except OSError as e:  # no interpreter there, out of processes or file descriptors
+            shutil.rmtree(self._folder, ignore_errors=True)
+            raise PlantCrashed(f"{self.path.name}: cannot start the plant process "
+                               f"({sys.executable} -m {SERVER_MODULE}): {e}") from None
         self._finalizer = weakref.finalize(self, _stop, self._process, self._channel,
                                            self._folder)
         settings = dict(fmu_path=str(self.path), interface=interface, kind=kind,

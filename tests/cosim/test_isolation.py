@@ -223,3 +223,12 @@ def test_a_crash_leaves_no_extracted_fmu_behind(faulty, tmp_path, monkeypatch):
         drive(plant, "segfault")
     plant.close()
     assert list(temp.iterdir()) == []
+
+
+def test_a_child_that_cannot_be_started_is_one_plant_crashed(fmus, tmp_path, monkeypatch):
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setattr(sys, "executable", str(tmp_path / "no-python"))
+    with pytest.raises(PlantCrashed, match=r"cannot start the plant process \(.*no-python -m "
+                       r"cosim.plant.server\): \[Errno 2\] No such file"):
+        IsolatedPlant(fmus.fmi2, own_plant_interface(PAPER))
+    assert list(tmp_path.iterdir()) == []  # its folder is not left behind
