@@ -202,8 +202,7 @@ class IsolatedPlant:
             channel.announce(n)
             got = channel.wait(self.timeout_s)
         except PeerGone:
-            got = None
-            self._crashed(what)
+            raise self._crashed(what) from None
         if got is None:
             self._kill()
             self._stopped = f"killed after {what} hung"
@@ -213,7 +212,8 @@ class IsolatedPlant:
                 "if the FMU is only slow)"))
         return got
 
-    def _crashed(self, what: str) -> None:
+    def _crashed(self, what: str) -> CosimError:
+        """PlantCrashed for a child that died during `what`, with how and what it printed."""
         try:
             self._process.wait(1.0)
         except subprocess.TimeoutExpired:
@@ -221,7 +221,7 @@ class IsolatedPlant:
         how = _describe_exit(self._process.returncode)
         self._stopped = how
         said = self._stderr_tail()
-        raise self._error(PlantCrashed, (
+        return self._error(PlantCrashed, (
             f"{self.path.name}: the plant process {how} during {what}{self._at()}; "
             "the master is unaffected" + (f"; it printed:\n{said}" if said else "")))
 
