@@ -242,19 +242,29 @@ def write_result_csv(path: str | os.PathLike, columns: Sequence[str], data: np.n
     '1e-05', '1.2345e+20').
 
     fmpy's writer reads the array element by element through a record view (60 s of a run,
-    720 000 values, take it seconds); here each chunk of rows becomes one list of Python floats
-    and is formatted by `repr` in C. tests/cosim/test_result_csv.py compares the two texts.
+    720 000 values, take it seconds). Here the shortest text is the cost (`repr` of a double
+    with 17 digits takes about half a microsecond), and a run repeats its values: a settled
+    loop holds the same current, gap and estimates for thousands of steps, the mass is one
+    value. So each chunk's distinct values (distinct bit patterns, so 0.0 and -0.0 or two NaNs
+    are never merged) are formatted once, by `repr` in C, and the rows are joined from those
+    texts. tests/cosim/test_result_csv.py compares the two writers' texts.
     """
     data = np.asarray(data, dtype=np.float64)
     if data.ndim != 2 or data.shape[1] != len(columns):
         raise ValueError(f"data of shape {data.shape} for {len(columns)} columns")
-    row = ",".join(["{!r}"] * len(columns)).format
     with open(path, "w", newline="\n") as f:
         f.write(",".join(f'"{c}"' for c in columns) + "\n")
         for start in range(0, len(data), CSV_CHUNK_ROWS):
-            rows = data[start:start + CSV_CHUNK_ROWS].tolist()
-            f.write("\n".join([row(*values) for values in rows]))
-            f.write("\n")
+            f.write(_csv_rows(data[start:start + CSV_CHUNK_ROWS]))
+
+
+def _csv_rows(chunk: np.ndarray) -> str:
+    """The lines of a chunk of rows, each ending in a newline."""
+    bits = np.ascontiguousarray(chunk).view(np.uint64).ravel()
+    distinct, where = np.unique(bits, return_inverse=True)
+    texts = np.array(list(map(repr, distinct.view(np.float64).tolist())), dtype=object)
+    rows = texts[where].reshape(chunk.shape).tolist()
+    return "\n".join(map(",".join, rows)) + "\n"
 
 
 def _write_csv(result) -> Callable[[Path], None]:

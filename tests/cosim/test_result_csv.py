@@ -64,3 +64,31 @@ def test_no_rows_is_the_header_alone(tmp_path):
     assert (tmp_path / "ours.csv").read_text() == '"time","gap"\n'
     assert (tmp_path / "ours.csv").read_text() == _fmpy_text(tmp_path / "fmpy.csv", columns,
                                                              np.zeros((0, 2)))
+
+
+def test_a_long_run_across_chunks_equals_fmpys_text(tmp_path):
+    """10 s of the track scenario: more rows than a chunk, a settled loop repeating its values
+    within and across chunks (the writer formats each distinct value of a chunk once)."""
+    traj = run(stop_s=10.0).trajectory
+    assert len(traj.data) > CSV_CHUNK_ROWS
+    write_result_csv(tmp_path / "ours.csv", traj.columns, traj.data)
+    assert (tmp_path / "ours.csv").read_text() == _fmpy_text(tmp_path / "fmpy.csv", traj.columns,
+                                                             traj.data)
+
+
+def test_repeated_edge_values_are_each_their_own_text(tmp_path):
+    """Values equal as numbers but not as bits (0.0 / -0.0, NaNs with sign or payload) and
+    integers, tiny and huge values, repeated in one chunk in every order."""
+    nans = np.array([0x7FF8000000000000, 0xFFF8000000000000, 0x7FF0000000000001,
+                     0xFFF4000000000123], dtype=np.uint64).view(np.float64)
+    values = np.concatenate([[0.0, -0.0, 1e-300, -1e-300, 1.0, 3.0, -7.0, 1e15 + 1, 2.0**53,
+                              2.0**53 + 2, np.inf, -np.inf, 5e-324, 1e300], nans])
+    rng = np.random.default_rng(3)
+    data = rng.choice(values, size=(500, 4))
+    data[:, 0] = np.arange(len(data)) * 0.1  # 0.30000000000000004 and its kind
+    columns = ("time", "a", "b", "c")
+    write_result_csv(tmp_path / "ours.csv", columns, data)
+    text = (tmp_path / "ours.csv").read_text()
+    assert text == _fmpy_text(tmp_path / "fmpy.csv", columns, data)
+    assert {"-0.0", "0.0", "nan", "1e-300", "3.0", "9007199254740994.0"} <= set(
+        text.replace("\n", ",").split(","))
