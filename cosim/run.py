@@ -21,6 +21,7 @@ from controllers import (
     design_controller,
     paper_model,
 )
+from cosim.design_cache import cached_design
 from cosim.errors import ConfigError
 from cosim.master import Trajectory, grid_size, simulate
 from cosim.metrics import table_ii_checks, table_ii_limits
@@ -101,7 +102,7 @@ def _design(name: str, model: LinearModel, step_s: float, **options) -> Discrete
     key = (name, model.A.tobytes(), model.Bu.tobytes(), model.Bd.tobytes(),
            model.C.tobytes(), step_s, tuple(sorted(options.items())))
     if key not in _DESIGNS:
-        _DESIGNS[key] = _checked_design(name, model, step_s, options)
+        _DESIGNS[key] = cached_design(_checked_design, name, model, step_s, options)
         if len(_DESIGNS) > _DESIGNS_KEPT:
             _DESIGNS.popitem(last=False)
     return replace(_DESIGNS[key])

@@ -25,8 +25,9 @@ sys.exit(main({argv!r}))
 """
 
 
-def imported(argv: list[str], cwd: Path) -> tuple[set[str], subprocess.CompletedProcess]:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+def imported(argv: list[str], cwd: Path, **env: str
+             ) -> tuple[set[str], subprocess.CompletedProcess]:
+    env = {**os.environ, "PYTHONPATH": str(ROOT), **env}
     done = subprocess.run([sys.executable, "-c", REPORT.format(heavy=HEAVY, argv=argv)],
                           capture_output=True, text=True, cwd=cwd, env=env, timeout=300)
     return set(json.loads(done.stderr.strip().splitlines()[-1])), done
@@ -59,8 +60,11 @@ def test_check_plant_and_build_fmu_import_none_of_them(fmus, tmp_path):
 
 
 def test_a_run_without_figures_imports_scipy_alone(fmus, tmp_path):
-    modules, done = imported(["run", "--stop", "0.2", "--no-plot", "--out",
-                              str(tmp_path / "run")], tmp_path)
+    """With no design in the cache (a run again reads it and imports none of them: see
+    tests/cosim/test_design_cache.py)."""
+    modules, done = imported(["run", "--plant", str(fmus.fmi2), "--stop", "0.2", "--no-plot",
+                              "--out", str(tmp_path / "run")], tmp_path,
+                             XDG_CACHE_HOME=str(tmp_path / "cache"))
     assert done.returncode == 0, done.stderr
     assert modules == {"scipy"}  # the LQR's Riccati equation and the observer's expm
 
