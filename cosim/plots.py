@@ -1,7 +1,10 @@
 """Figures of a run and of the paper reproduction (matplotlib, no display needed).
 
-matplotlib is imported when the first figure is made (`plt`, an attribute of this module, does
-it): the run folder needs only the figures' names, and `--no-plot` should not pay for pyplot.
+matplotlib is imported when the first figure is made: the run folder needs only the figures'
+names, and `--no-plot` should not pay for it. A run's figures are a `matplotlib.figure.Figure`
+on its own Agg canvas, without pyplot (its figure manager, backend selection and the modules
+they import are of no use to a file); `plt`, an attribute of this module, imports pyplot for
+the reproduction's and the sweep's figures.
 """
 
 from __future__ import annotations
@@ -66,7 +69,12 @@ _canvas = threading.local()
 def _run_canvas():
     """This thread's one figure, axes and line that every run figure is drawn on."""
     if not hasattr(_canvas, "parts"):
-        fig, ax = _pyplot().subplots(figsize=(7, 3.5))
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(7, 3.5))
+        FigureCanvasAgg(fig)  # attaches itself: fig.savefig renders with Agg
+        ax = fig.add_subplot()
         (line,) = ax.plot([], [])
         ax.set_xlabel("time [s]")
         ax.grid(True, alpha=0.3)

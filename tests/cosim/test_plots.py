@@ -59,3 +59,27 @@ def test_each_thread_draws_on_its_own_figure():
     worker.join()
     assert there and there[0] is not here
     assert run_figure(result, name) is here  # reused within a thread
+
+
+def test_a_run_with_figures_does_not_import_pyplot(fmus, tmp_path):
+    """The run figures are drawn on an Agg canvas of their own (pyplot is for the others)."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = ("import atexit, json, sys\n"
+            "atexit.register(lambda: print(json.dumps(sorted(m for m in sys.modules if m in "
+            "('matplotlib', 'matplotlib.pyplot'))), file=sys.stderr))\n"
+            "from cosim.cli import main\n"
+            f"sys.exit(main(['run', '--plant', {str(fmus.fmi2)!r}, '--stop', '0.2', '--out', "
+            f"{str(tmp_path / 'run')!r}]))")
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+    env.pop("MPLBACKEND", None)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=tmp_path, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stderr.strip().splitlines()[-1]) == ["matplotlib"]
+    assert sorted(p.name for p in (tmp_path / "run").glob("*.png")) == sorted(
+        name for *_, name in RUN_FIGURES)
