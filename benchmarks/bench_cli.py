@@ -11,12 +11,23 @@ ratios of those medians from this one run. Ratios from different runs are not co
 The loop case is the in-process `cosim.run(stop_s=60)` alone (no files; the imports excluded by
 a short run before it), the yardstick of the 60 s command. The targets are the project's
 (README, "Performance").
+
+Every process may cache its bytecode (in a temporary PYTHONPYCACHEPREFIX, whatever
+PYTHONDONTWRITEBYTECODE says), as an installed package has it (pip compiles it) and a checkout
+gets it on its first run: without it each command compiles the project's modules anew, ~0.1 s
+that no user pays. The unmeasured first round fills it.
+
+A run reads its controller design from the user cache (cosim.design_cache), so the cases above
+time a command run again. What the first run of a design costs is the case "(design not
+cached)": the same command with a user cache that holds the built FMUs (a link to their folder)
+and no design, emptied before each run.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -30,11 +41,13 @@ HERE = Path(__file__).resolve().parent
 LOOP = ("import time, cosim; cosim.run(stop_s=0.01); t = time.perf_counter(); "
         "cosim.run(stop_s=60.0); print(time.perf_counter() - t)")
 
-# (case, numerator, denominator, the target ratio)
+# (case, numerator, denominator, the target ratio; None: reported, no target)
 TARGETS = (("run --stop 5 --no-plot", "fmpy simulate 5 s", 1.5),
            ("run --stop 5 (figures)", "fmpy simulate 5 s", 3.0),
            ("run --stop 60 --no-plot", "cosim.run 60 s loop (in-process)", 2.0),
-           ("--help", "fmpy info", 1.5))
+           ("--help", "fmpy info", 1.5),
+           ("run --stop 5 --no-plot (design not cached)", "fmpy simulate 5 s", None))
+COLD = "run --stop 5 --no-plot (design not cached)"
 
 
 def _fmu_path(python: str, env: dict) -> str:
@@ -57,8 +70,18 @@ def cases(python: str, fmu: str, out: Path) -> dict[str, list[str]]:
         "run --stop 5 (figures)": [*cosim, "run", "--stop", "5", "--out", str(out / "run5p")],
         "run --stop 60 --no-plot": [*cosim, "run", "--stop", "60", "--no-plot", "--out",
                                     str(out / "run60")],
+        COLD: [*cosim, "run", "--stop", "5", "--no-plot", "--out", str(out / "run5cold")],
         "cosim.run 60 s loop (in-process)": [python, "-c", LOOP],
     }
+
+
+def cold_cache(tmp: Path, fmu: str) -> Path:
+    """A user cache (XDG_CACHE_HOME) with the built FMUs and no designs."""
+    root = tmp / "cold-cache"
+    (root / "maglev-cosim").mkdir(parents=True)
+    built = Path(fmu).parent
+    (root / "maglev-cosim" / built.name).symlink_to(built, target_is_directory=True)
+    return root
 
 
 def time_once(command: list[str], env: dict, cwd: Path, inner: bool) -> float:
@@ -80,34 +103,45 @@ def main() -> None:
     if args.repeat < 5:
         parser.error("--repeat must be at least 5: a median of fewer says little")
     env = {**os.environ, "PYTHONPATH": str(args.tree.resolve()), "MPLBACKEND": "Agg"}
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     python = sys.executable
     fmu = _fmu_path(python, env)
     times: dict[str, list[float]] = {}
     with tempfile.TemporaryDirectory(prefix="bench-cli-") as tmp:
+        env["PYTHONPYCACHEPREFIX"] = str(Path(tmp) / "bytecode")
+        cold = cold_cache(Path(tmp), fmu)
+        envs = {COLD: {**env, "XDG_CACHE_HOME": str(cold)}}
         commands = cases(python, fmu, Path(tmp))
         names = list(commands)
+
+        def once(name: str) -> float:
+            if name == COLD:
+                shutil.rmtree(cold / "maglev-cosim" / "designs", ignore_errors=True)
+            return time_once(commands[name], envs.get(name, env), Path(tmp),
+                             name.endswith("(in-process)"))
+
         for name in names:  # one unmeasured round: the FMUs, driver and caches are warm
-            time_once(commands[name], env, Path(tmp), name.endswith("(in-process)"))
+            once(name)
         for i in range(args.repeat):
             order = names[i % len(names):] + names[:i % len(names)]
             for name in order:
-                times.setdefault(name, []).append(
-                    time_once(commands[name], env, Path(tmp), name.endswith("(in-process)")))
+                times.setdefault(name, []).append(once(name))
     median = {name: statistics.median(t) for name, t in times.items()}
     print(f"tree {args.tree.resolve()}, FMU {fmu}, {args.repeat} runs each, os.cpu_count() "
           f"{os.cpu_count()}")
-    print(f"| {'case':34} | median [s] | min [s] | max [s] |")
-    print(f"|{'-' * 36}|-----------:|--------:|--------:|")
+    print(f"| {'case':42} | median [s] | min [s] | max [s] |")
+    print(f"|{'-' * 44}|-----------:|--------:|--------:|")
     for name in names:
         t = times[name]
-        print(f"| {name:34} | {median[name]:10.3f} | {min(t):7.3f} | {max(t):7.3f} |")
+        print(f"| {name:42} | {median[name]:10.3f} | {min(t):7.3f} | {max(t):7.3f} |")
     print()
-    print(f"| {'ratio':60} | value | target |")
-    print(f"|{'-' * 62}|------:|-------:|")
+    print(f"| {'ratio':64} | value | target |")
+    print(f"|{'-' * 66}|------:|-------:|")
     for num, den, target in TARGETS:
         ratio = median[num] / median[den]
-        mark = "ok" if ratio <= target else "MISSED"
-        print(f"| {num + ' / ' + den:60} | {ratio:5.2f} | ≤ {target:g} {mark} |")
+        mark = "(none)" if target is None else (
+            f"≤ {target:g} {'ok' if ratio <= target else 'MISSED'}")
+        print(f"| {num + ' / ' + den:64} | {ratio:5.2f} | {mark} |")
 
 
 if __name__ == "__main__":
