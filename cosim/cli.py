@@ -168,7 +168,7 @@ def _run(args: argparse.Namespace) -> int:
     write_error: OutputError | None = None
     interrupted_writing = False
     # claimed before simulating: a folder in use or unwritable fails now, not after the run
-    with RunFolder(out) as folder:
+    with RunFolder(out, figures_ahead=not args.no_plot) as folder:
         progress = terminal_progress(args.start, args.stop, args.step)
         try:
             result = run(plant=args.plant, plant_map=args.plant_map, interface=args.interface,

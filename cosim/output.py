@@ -88,11 +88,17 @@ def prepare_dir(out_dir: Path) -> Path:
 
 class RunFolder:
     """An output folder claimed by one run: created, locked, cleared of a killed run's
-    temporaries; `with RunFolder(path) as folder:` holds it until the block ends."""
+    temporaries; `with RunFolder(path) as folder:` holds it until the block ends.
 
-    def __init__(self, path: str | os.PathLike) -> None:
+    figures_ahead: once claimed, start the process that will draw the run's figures
+    (cosim.figure_process), so that it imports matplotlib while the run simulates.
+    """
+
+    def __init__(self, path: str | os.PathLike, figures_ahead: bool = False) -> None:
         self.path = Path(path)
         self._lock: int | None = None
+        self._figures_ahead = figures_ahead
+        self.figures = None  # the FigureProcess, while claimed with figures_ahead
 
     def __enter__(self) -> RunFolder:
         self.claim()
@@ -144,8 +150,15 @@ class RunFolder:
         except BaseException:
             self.release()
             raise
+        if self._figures_ahead:
+            from cosim.figure_process import FigureProcess
+
+            self.figures = FigureProcess()
 
     def release(self) -> None:
+        if self.figures is not None:
+            self.figures.close()
+            self.figures = None
         if self._lock is not None:
             os.close(self._lock)  # closing the last descriptor releases the flock
             self._lock = None
@@ -273,7 +286,9 @@ def _write_csv(result) -> Callable[[Path], None]:
     return lambda tmp: write_result_csv(tmp, traj.columns, traj.data)
 
 
-def _write_figure(result, name: str) -> Callable[[Path], None]:
+def _write_figure(result, name: str, folder: RunFolder) -> Callable[[Path], None]:
+    if folder.figures is not None:
+        return lambda tmp: folder.figures.draw(result, name, tmp)
     from cosim.plots import run_figure, save_run_figure
 
     return lambda tmp: save_run_figure(run_figure(result, name), tmp)
@@ -297,7 +312,8 @@ def write_run(result, out: str | os.PathLike | RunFolder, plot: bool = True) -> 
     interrupted = False
     try:
         for name in planned:
-            writer = _write_csv(result) if name == "result.csv" else _write_figure(result, name)
+            writer = (_write_csv(result) if name == "result.csv"
+                      else _write_figure(result, name, out))
             try:
                 staged[name] = out.stage(name, writer)
             except OSError as e:

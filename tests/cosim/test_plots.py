@@ -61,8 +61,7 @@ def test_each_thread_draws_on_its_own_figure():
     assert run_figure(result, name) is here  # reused within a thread
 
 
-def test_a_run_with_figures_does_not_import_pyplot(fmus, tmp_path):
-    """The run figures are drawn on an Agg canvas of their own (pyplot is for the others)."""
+def _imported_matplotlib(code: str, cwd) -> list[str]:
     import json
     import os
     import subprocess
@@ -71,15 +70,30 @@ def test_a_run_with_figures_does_not_import_pyplot(fmus, tmp_path):
 
     code = ("import atexit, json, sys\n"
             "atexit.register(lambda: print(json.dumps(sorted(m for m in sys.modules if m in "
-            "('matplotlib', 'matplotlib.pyplot'))), file=sys.stderr))\n"
-            "from cosim.cli import main\n"
-            f"sys.exit(main(['run', '--plant', {str(fmus.fmi2)!r}, '--stop', '0.2', '--out', "
-            f"{str(tmp_path / 'run')!r}]))")
+            "('matplotlib', 'matplotlib.pyplot'))), file=sys.stderr))\n" + code)
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
     env.pop("MPLBACKEND", None)
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          cwd=tmp_path, env=env, timeout=300)
+                          cwd=cwd, env=env, timeout=300)
     assert done.returncode == 0, done.stderr
-    assert json.loads(done.stderr.strip().splitlines()[-1]) == ["matplotlib"]
+    return json.loads(done.stderr.strip().splitlines()[-1])
+
+
+def test_a_run_with_figures_does_not_import_pyplot(fmus, tmp_path):
+    """The run figures are drawn on an Agg canvas of their own (pyplot is for the others)."""
+    code = (f"import cosim; cosim.run(plant={str(fmus.fmi2)!r}, stop_s=0.2, "
+            f"out_dir={str(tmp_path / 'run')!r})")
+    assert _imported_matplotlib(code, tmp_path) == ["matplotlib"]
+    assert sorted(p.name for p in (tmp_path / "run").glob("*.png")) == sorted(
+        name for *_, name in RUN_FIGURES)
+
+
+def test_the_command_leaves_matplotlib_to_its_figure_process(fmus, tmp_path):
+    """`maglev-cosim run` has its figures drawn by cosim.figure_process, which imported
+    matplotlib while the run simulated."""
+    code = ("from cosim.cli import main\n"
+            f"sys.exit(main(['run', '--plant', {str(fmus.fmi2)!r}, '--stop', '0.2', '--out', "
+            f"{str(tmp_path / 'run')!r}]))")
+    assert _imported_matplotlib(code, tmp_path) == []
     assert sorted(p.name for p in (tmp_path / "run").glob("*.png")) == sorted(
         name for *_, name in RUN_FIGURES)
