@@ -51,9 +51,14 @@ def run_figure(result, name: str):
     return fig
 
 
+# zlib level 3, not PIL's 6: the same pixels in a file a fifth larger (~30 kB), encoded in
+# 13 ms instead of 35 (a tenth of what the four figures take to draw and write)
+_RUN_PNG = {"compress_level": 3}
+
+
 def save_run_figure(fig, path: Path) -> Path:
     """Write a figure of `run_figure` as PNG (whatever the name ends with), keeping it open."""
-    fig.savefig(path, dpi=110, format="png")
+    fig.savefig(path, dpi=110, format="png", pil_kwargs=_RUN_PNG)
     return path
 
 

@@ -97,3 +97,18 @@ def test_the_command_leaves_matplotlib_to_its_figure_process(fmus, tmp_path):
     assert _imported_matplotlib(code, tmp_path) == []
     assert sorted(p.name for p in (tmp_path / "run").glob("*.png")) == sorted(
         name for *_, name in RUN_FIGURES)
+
+
+def test_the_faster_png_compression_keeps_every_pixel(tmp_path):
+    from PIL import Image
+
+    from cosim.plots import save_run_figure
+
+    t = np.linspace(0.0, 1.0, 5001)
+    fig = run_figure(_result({c: np.sin(9 * t) / s for c, _, s, _ in RUN_FIGURES}),
+                     RUN_FIGURES[0][3])
+    save_run_figure(fig, tmp_path / "ours.png")
+    fig.savefig(tmp_path / "default.png", dpi=110, format="png")  # PIL's default compression
+    ours, default = (np.asarray(Image.open(tmp_path / n)) for n in ("ours.png", "default.png"))
+    assert ours.shape == default.shape == (385, 770, 4)
+    assert np.array_equal(ours, default)
