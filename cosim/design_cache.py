@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import sys
 import tempfile
@@ -60,11 +61,15 @@ def cached_design(design: Design, name: str, model: LinearModel, step_s: float,
                   options: dict) -> DiscreteController:
     """design(name, model, step_s, options), or the same controller read from the cache.
 
-    Only a design that returned is kept: one that raised is made (and raises) every time.
+    design must be a function of those arguments alone (the key is of them, not of it). Only a
+    design that returned is kept: one that raised is made (and raises) every time.
     """
     key = design_key(name, model, step_s, options)
     path = cache_folder() / f"{key}.json"
     ctrl = _read(path, key)
+    if ctrl is not None and (ctrl.name, ctrl.step_s, ctrl.u_limit_V) != (
+            name, step_s, options.get("u_limit_V")):
+        ctrl = None  # a file edited by hand: not the design asked for
     if ctrl is None:
         ctrl = design(name, model, step_s, options)
         _write(path, key, ctrl)
@@ -136,12 +141,26 @@ def _from_json(stored: dict) -> DiscreteController:
         if not f.init:
             continue
         value = stored[f.name]
-        if f.name in ("Ac", "Bx", "Bu", "Cu", "Du", "Cd", "Dd"):
-            value = np.array(value["values"], dtype=np.float64).reshape(value["shape"])
+        if f.name in _MATRICES:
+            value = np.array(_numbers(value["values"]), dtype=np.float64).reshape(value["shape"])
         values[f.name] = value
-    if not isinstance(values["gains"], dict):
-        raise TypeError("gains is not a table")
+    gains = values["gains"]
+    if not isinstance(gains, dict) or not all(
+            isinstance(k, str) and isinstance(v, list) for k, v in gains.items()):
+        raise TypeError("gains is not a table of lists")
+    for v in gains.values():
+        _numbers(v)
     return DiscreteController(**values)
+
+
+_MATRICES = ("Ac", "Bx", "Bu", "Cu", "Du", "Cd", "Dd")
+
+
+def _numbers(values: list) -> list:
+    """values, if every one is a finite number (as every checked design's are)."""
+    if not all(type(v) in (int, float) and math.isfinite(v) for v in values):
+        raise ValueError("not a list of finite numbers")
+    return values
 
 
 def _read(path: Path, key: str) -> DiscreteController | None:
@@ -151,7 +170,7 @@ def _read(path: Path, key: str) -> DiscreteController | None:
         if content["format"] != FORMAT or content["key"] != key:
             return None
         ctrl = _from_json(content["controller"])
-    except (OSError, ValueError, TypeError, KeyError, AttributeError):
+    except (OSError, ValueError, TypeError, KeyError, AttributeError, RecursionError):
         return None  # missing, unreadable, truncated or foreign: designed and written again
     try:
         os.utime(path)  # recently used: the last to be pruned

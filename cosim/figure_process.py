@@ -52,7 +52,7 @@ class FigureProcess:
                 [sys.executable, "-c", _CHILD.format(here=str(Path(__file__).resolve()))],
                 stdin=subprocess.PIPE,
                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-        except OSError:
+        except (OSError, ValueError):  # no interpreter to start (an embedded Python)
             self._proc = None
 
     def draw(self, result, name: str, path: Path) -> None:

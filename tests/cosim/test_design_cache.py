@@ -101,7 +101,12 @@ def test_every_input_is_part_of_the_key(monkeypatch, tmp_path):
     '{"format": 1, "key": "KEY", "controller": {"name": "dobc"}}',
     '{"format": 1, "key": "KEY", "controller": []}',
     "CONTROLLER-WITH-BAD-SHAPE", "CONTROLLER-OF-ANOTHER-KEY", "CONTROLLER-TRUNCATED",
-    b"\xff\xfe\x00binary",
+    b"\xff\xfe\x00binary", "[" * 100_000 + "]" * 100_000,
+    # edited by hand, key kept: what would otherwise reach summary.json or the loop
+    ("gains", "Kx", ["1.0", "2.0", "3.0"]), ("gains", "Kd", None), ("Ac", "values", [1.0] * 8
+                                                                   + [float("nan")]),
+    ("Du", "values", ["1", "2", "3"]), ("name", None, "lqr"), ("step_s", None, 2e-3),
+    ("u_limit_V", None, 300.0),
 ])
 def test_a_broken_file_is_ignored_and_rewritten(content, own_cache):
     key = design_key("dobc", MODEL, 1e-3, OPTIONS)
@@ -116,6 +121,14 @@ def test_a_broken_file_is_ignored_and_rewritten(content, own_cache):
         content = json.dumps({**good, "key": "0" * 64})
     elif content == "CONTROLLER-TRUNCATED":
         content = json.dumps(good)[:-40]
+    elif isinstance(content, tuple):
+        field, item, value = content
+        edited = json.loads(path.read_text())
+        if item is None:
+            edited["controller"][field] = value
+        else:
+            edited["controller"][field][item] = value
+        content = json.dumps(edited)
     elif isinstance(content, str):
         content = content.replace("KEY", key)
     path.write_bytes(content if isinstance(content, bytes) else content.encode())
