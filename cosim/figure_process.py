@@ -143,6 +143,8 @@ def serve() -> None:
             if request["data"] not in loaded:
                 with np.load(request["data"], allow_pickle=False) as bundle:
                     loaded = {request["data"]: {k: bundle[k] for k in bundle.files}}
+                # read: removed now, so that not even a run killed with -9 leaves it behind
+                Path(request["data"]).unlink(missing_ok=True)
             fig = run_figure(_Series(loaded[request["data"]], request["config"]),
                              request["figure"])
         except Exception as e:  # the run's process draws it itself and meets this there

@@ -141,3 +141,15 @@ def test_ctrl_c_while_the_helper_draws_stops_it_first(result, tmp_path, monkeypa
         signal.signal(signal.SIGALRM, previous)
         helper.close()
     assert proc.poll() is not None and helper._proc is None
+
+
+def test_a_run_killed_while_its_helper_draws_leaves_no_bundle(result, tmp_path, own_tmp):
+    """The helper removes the series' bundle once read, and ends when its input closes."""
+    helper = FigureProcess()
+    proc = helper._proc
+    helper.draw(result, RUN_FIGURE_NAMES[0], tmp_path / RUN_FIGURE_NAMES[0])
+    assert not list(own_tmp.iterdir())  # read and removed before the run's process closes it
+    proc.stdin.close()  # what the kernel does for a killed run
+    assert proc.wait(timeout=30) == 0
+    helper._proc = None
+    helper.close()
