@@ -114,8 +114,12 @@ def _save_series(result) -> Path:
     traj = result.trajectory
     columns = ["time", *(column for column, *_ in RUN_FIGURES)]
     fd, name = tempfile.mkstemp(prefix="maglev-cosim-figures-", suffix=".npz")
-    with os.fdopen(fd, "wb") as f:
-        np.savez(f, **{c: np.asarray(traj[c]) for c in columns})
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **{c: np.asarray(traj[c]) for c in columns})
+    except BaseException:  # a full disk or a file-size limit: no partial bundle left
+        Path(name).unlink(missing_ok=True)
+        raise
     return Path(name)
 
 

@@ -153,3 +153,14 @@ def test_a_run_killed_while_its_helper_draws_leaves_no_bundle(result, tmp_path, 
     assert proc.wait(timeout=30) == 0
     helper._proc = None
     helper.close()
+
+
+def test_a_bundle_that_cannot_be_written_is_drawn_here_and_removed(result, drawn_here, tmp_path,
+                                                                   own_tmp, monkeypatch):
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(figure_process.np, "savez", full_disk)
+    helper = FigureProcess()
+    assert _draw_all(helper, result, tmp_path) == drawn_here
+    assert not list(own_tmp.iterdir())
