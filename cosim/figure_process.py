@@ -43,23 +43,62 @@ _CHILD = ("from importlib.util import module_from_spec, spec_from_file_location\
 
 
 class FigureProcess:
-    """The helper process; `draw(result, name, path)` writes figure `name` to `path`."""
+    """The helper process; `draw(result, name, path)` writes figure `name` to `path`.
 
-    def __init__(self) -> None:
+    fork (default: on Linux): the helper is a fork of this process, made before the FMU is
+    loaded, so it has numpy already and imports only matplotlib (~0.1 s sooner ready than a
+    fresh interpreter); it keeps no file of this one open (the run folder's lock included) and
+    ends by os._exit. Elsewhere (a fork without exec is not safe on macOS) and with fork=False,
+    a fresh interpreter.
+    """
+
+    def __init__(self, fork: bool | None = None) -> None:
         self._data: Path | None = None
+        self._pid: int | None = None
+        self._proc: subprocess.Popen | None = None
+        self._requests = self._replies = None
         try:
-            self._proc: subprocess.Popen | None = subprocess.Popen(
-                [sys.executable, "-c", _CHILD.format(here=str(Path(__file__).resolve()))],
-                stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-        except (OSError, ValueError):  # no interpreter to start (an embedded Python)
-            self._proc = None
+            if sys.platform.startswith("linux") if fork is None else fork:
+                self._fork()
+            else:
+                self._spawn()
+        except (OSError, ValueError):  # no process to be had (or no interpreter to start)
+            self.close()
+
+    @property
+    def running(self) -> bool:
+        return self._pid is not None
+
+    def _spawn(self) -> None:
+        self._proc = subprocess.Popen(
+            [sys.executable, "-c", _CHILD.format(here=str(Path(__file__).resolve()))],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        self._pid, self._requests, self._replies = self._proc.pid, self._proc.stdin, \
+            self._proc.stdout
+
+    def _fork(self) -> None:
+        requests_r, requests_w = os.pipe()
+        replies_r, replies_w = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the helper: never back into the caller's code, nor its atexit handlers
+            code = 1
+            try:
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+                _keep_only(requests_r, replies_w)
+                serve(os.fdopen(requests_r), os.fdopen(replies_w, "w"))
+                code = 0
+            finally:
+                os._exit(code)
+        os.close(requests_r)
+        os.close(replies_w)
+        self._pid = pid
+        self._requests, self._replies = os.fdopen(requests_w, "w"), os.fdopen(replies_r)
 
     def draw(self, result, name: str, path: Path) -> None:
         """Figure `name` of `result` into `path`, by the helper or, failing it, here."""
         from cosim.plots import run_figure, save_run_figure
 
-        if self._proc is not None:
+        if self.running:
             try:
                 reply = self._ask(result, name, path)
             except BaseException:  # Ctrl-C while waiting: stop it before path is removed
@@ -74,15 +113,25 @@ class FigureProcess:
         save_run_figure(run_figure(result, name), path)
 
     def close(self) -> None:
-        proc, self._proc = self._proc, None
-        if proc is not None:
-            proc.kill()
-            proc.wait()
-            for stream in (proc.stdin, proc.stdout):
-                try:
+        """Stop the helper (whatever it is doing) and remove what it was given."""
+        pid, self._pid = self._pid, None
+        if pid is not None:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            if self._proc is not None:
+                self._proc.wait()
+            else:
+                os.waitpid(pid, 0)
+        self._proc = None
+        for stream in (self._requests, self._replies):
+            try:
+                if stream is not None:
                     stream.close()
-                except OSError:
-                    pass
+            except OSError:
+                pass
+        self._requests = self._replies = None
         if self._data is not None:
             self._data.unlink(missing_ok=True)
             self._data = None
@@ -97,10 +146,10 @@ class FigureProcess:
                        "config": {"controller": cfg["controller"],
                                   "scenario": {"name": cfg["scenario"]["name"]},
                                   "interface": cfg["interface"]}}
-            self._proc.stdin.write(json.dumps(request) + "\n")
-            self._proc.stdin.flush()
-            ready, _, _ = select.select([self._proc.stdout], [], [], TIMEOUT_S)
-            line = self._proc.stdout.readline() if ready else ""
+            self._requests.write(json.dumps(request) + "\n")
+            self._requests.flush()
+            ready, _, _ = select.select([self._replies], [], [], TIMEOUT_S)
+            line = self._replies.readline() if ready else ""
             reply = json.loads(line) if line else None
         except (OSError, ValueError):
             return None
@@ -130,18 +179,38 @@ class _Series:
         self.trajectory, self.config = trajectory, config
 
 
-def serve() -> None:
-    """The helper's side: draw the figures asked for on standard input until it closes."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from importlib.util import module_from_spec, spec_from_file_location
+def _keep_only(*keep: int) -> None:
+    """In a forked helper: every inherited descriptor closed but `keep`, and 0-2 on /dev/null
+    (a warning of matplotlib's does not reach the terminal; the run folder's lock is not held)."""
+    devnull = os.open(os.devnull, os.O_RDWR)
+    for fd in (0, 1, 2):
+        os.dup2(devnull, fd)
+    for name in os.listdir("/proc/self/fd"):  # the fork is Linux's only
+        fd = int(name)
+        if fd > 2 and fd not in keep:
+            try:
+                os.close(fd)
+            except OSError:  # the listing's own descriptor, closed already
+                pass
 
-    spec = spec_from_file_location("maglev_cosim_plots", Path(__file__).with_name("plots.py"))
-    plots = module_from_spec(spec)
-    spec.loader.exec_module(plots)
+
+def serve(requests=None, replies=None) -> None:
+    """The helper's side: draw the figures asked for on `requests` (standard input) until it
+    closes, one reply each on `replies` (standard output)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    requests, replies = requests or sys.stdin, replies or sys.stdout
+    plots = sys.modules.get("cosim.plots")  # a forked helper has it already
+    if plots is None:
+        from importlib.util import module_from_spec, spec_from_file_location
+
+        spec = spec_from_file_location("maglev_cosim_plots",
+                                       Path(__file__).with_name("plots.py"))
+        plots = module_from_spec(spec)
+        spec.loader.exec_module(plots)
     run_figure, save_run_figure = plots.run_figure, plots.save_run_figure
     plots._run_canvas()  # matplotlib imported and the figure made before the first request
     loaded: dict[str, dict] = {}
-    for line in sys.stdin:
+    for line in requests:
         try:
             request = json.loads(line)
             if request["data"] not in loaded:
@@ -161,5 +230,5 @@ def serve() -> None:
                 reply = {"errno": e.errno, "strerror": e.strerror or str(e)}
             except Exception as e:
                 reply = {"error": f"{type(e).__name__}: {e}"}
-        sys.stdout.write(json.dumps(reply) + "\n")
-        sys.stdout.flush()
+        replies.write(json.dumps(reply) + "\n")
+        replies.flush()

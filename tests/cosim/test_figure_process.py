@@ -50,54 +50,108 @@ def _draw_all(helper: FigureProcess, result, folder: Path) -> dict[str, bytes]:
     return {name: (folder / name).read_bytes() for name in RUN_FIGURE_NAMES}
 
 
-def test_the_helper_draws_the_same_bytes(result, drawn_here, tmp_path, own_tmp):
-    helper = FigureProcess()
-    proc = helper._proc
-    assert proc is not None
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+@pytest.mark.parametrize("fork", [True, False])
+def test_the_helper_draws_the_same_bytes(fork, result, drawn_here, tmp_path, own_tmp):
+    helper = FigureProcess(fork=fork)
+    pid = helper._pid
+    assert helper.running and (helper._proc is None) == fork
     assert _draw_all(helper, result, tmp_path) == drawn_here
-    assert proc.poll() is not None  # closed: no process left behind
+    assert _gone(pid)  # closed and reaped: no process left behind
     assert not list(own_tmp.iterdir())  # nor its data bundle
 
 
 def test_a_helper_that_cannot_start_is_drawn_here(result, drawn_here, tmp_path, monkeypatch):
     monkeypatch.setattr(sys, "executable", str(tmp_path / "no-such-python"))
-    helper = FigureProcess()
-    assert helper._proc is None
+    helper = FigureProcess(fork=False)
+    assert not helper.running
+    assert _draw_all(helper, result, tmp_path) == drawn_here
+
+    def no_fork():
+        raise OSError(11, "Resource temporarily unavailable")
+
+    monkeypatch.setattr(os, "fork", no_fork)
+    helper = FigureProcess(fork=True)
+    assert not helper.running
     assert _draw_all(helper, result, tmp_path) == drawn_here
 
 
-def test_a_helper_that_dies_is_drawn_here(result, drawn_here, tmp_path):
-    helper = FigureProcess()
-    helper._proc.kill()
-    helper._proc.wait()
+@pytest.mark.parametrize("fork", [True, False])
+def test_a_helper_that_dies_is_drawn_here(fork, result, drawn_here, tmp_path):
+    import signal
+
+    helper = FigureProcess(fork=fork)
+    pid = helper._pid
+    os.kill(pid, signal.SIGKILL)
     assert _draw_all(helper, result, tmp_path) == drawn_here
+    assert _gone(pid)
 
 
-@pytest.mark.parametrize("child", [
-    "import time; time.sleep(60)",  # hangs: never answers
-    "import sys; sys.stdin.readline(); print('not json', flush=True)",
-    "import sys; sys.stdin.readline(); print('[1, 2]', flush=True)",
-    "import sys; sys.stdin.readline(); print('{\"error\": \"ValueError: no\"}', flush=True)",
-])
-def test_a_helper_that_fails_is_drawn_here(child, result, drawn_here, tmp_path, monkeypatch):
+def _hang(requests, replies):
+    import time
+
+    time.sleep(60)
+
+
+def _not_json(requests, replies):
+    requests.readline()
+    replies.write("not json\n")
+    replies.flush()
+    requests.readline()
+
+
+def _a_list(requests, replies):
+    requests.readline()
+    replies.write("[1, 2]\n")
+    replies.flush()
+    requests.readline()
+
+
+def _an_error(requests, replies):
+    requests.readline()
+    replies.write('{"error": "ValueError: no"}\n')
+    replies.flush()
+    requests.readline()
+
+
+@pytest.mark.parametrize("fork", [True, False])
+@pytest.mark.parametrize("child", [_hang, _not_json, _a_list, _an_error])
+def test_a_helper_that_fails_is_drawn_here(fork, child, result, drawn_here, tmp_path,
+                                           monkeypatch):
     monkeypatch.setattr(figure_process, "TIMEOUT_S", 0.5)
-    monkeypatch.setattr(figure_process, "_CHILD", child.replace("{", "{{").replace("}", "}}"))
-    helper = FigureProcess()
-    proc = helper._proc
+    if fork:
+        monkeypatch.setattr(figure_process, "serve", child)
+    else:
+        import inspect
+
+        source = inspect.getsource(child).replace("{", "{{").replace("}", "}}")
+        monkeypatch.setattr(figure_process, "_CHILD", source + f"import sys\n"
+                            f"{child.__name__}(sys.stdin, sys.stdout)\n")
+    helper = FigureProcess(fork=fork)
+    pid = helper._pid
+    assert helper.running
     assert _draw_all(helper, result, tmp_path) == drawn_here
-    assert proc.poll() is not None  # the failed helper was stopped
+    assert _gone(pid)  # the failed helper was stopped
 
 
-def test_a_write_error_in_the_helper_is_the_runs_own(result, tmp_path):
-    helper = FigureProcess()
+@pytest.mark.parametrize("fork", [True, False])
+def test_a_write_error_in_the_helper_is_the_runs_own(fork, result, tmp_path):
+    helper = FigureProcess(fork=fork)
     try:
         with pytest.raises(OSError) as raised:
             helper.draw(result, RUN_FIGURE_NAMES[0], tmp_path / "no-such-folder" / "gap.png")
         assert raised.value.errno == errno.ENOENT
         assert raised.value.filename == str(tmp_path / "no-such-folder" / "gap.png")
-        assert helper._proc is not None  # still trusted: the next figure is drawn there
+        assert helper.running  # still trusted: the next figure is drawn there
         helper.draw(result, RUN_FIGURE_NAMES[1], tmp_path / RUN_FIGURE_NAMES[1])
-        assert helper._proc is not None
+        assert helper.running
     finally:
         helper.close()
     assert (tmp_path / RUN_FIGURE_NAMES[1]).stat().st_size > 0
@@ -124,14 +178,14 @@ def test_ctrl_c_while_the_helper_draws_stops_it_first(result, tmp_path, monkeypa
     drawing into is removed (cosim.output), so that it cannot write that file afterwards."""
     import signal
 
-    monkeypatch.setattr(figure_process, "_CHILD", "import time; time.sleep(60)")
+    monkeypatch.setattr(figure_process, "serve", _hang)
 
     def interrupt(signum, frame):
         raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGALRM, interrupt)
     helper = FigureProcess()
-    proc = helper._proc
+    pid = helper._pid
     try:
         signal.setitimer(signal.ITIMER_REAL, 0.3)
         with pytest.raises(KeyboardInterrupt):
@@ -140,18 +194,22 @@ def test_ctrl_c_while_the_helper_draws_stops_it_first(result, tmp_path, monkeypa
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
         helper.close()
-    assert proc.poll() is not None and helper._proc is None
+    assert _gone(pid) and not helper.running
 
 
-def test_a_run_killed_while_its_helper_draws_leaves_no_bundle(result, tmp_path, own_tmp):
+@pytest.mark.parametrize("fork", [True, False])
+def test_a_run_killed_while_its_helper_draws_leaves_no_bundle(fork, result, tmp_path, own_tmp):
     """The helper removes the series' bundle once read, and ends when its input closes."""
-    helper = FigureProcess()
-    proc = helper._proc
+    helper = FigureProcess(fork=fork)
+    pid = helper._pid
     helper.draw(result, RUN_FIGURE_NAMES[0], tmp_path / RUN_FIGURE_NAMES[0])
     assert not list(own_tmp.iterdir())  # read and removed before the run's process closes it
-    proc.stdin.close()  # what the kernel does for a killed run
-    assert proc.wait(timeout=30) == 0
-    helper._proc = None
+    helper._requests.close()  # what the kernel does for a killed run
+    if fork:
+        assert os.waitpid(pid, 0)[1] == 0
+    else:
+        assert helper._proc.wait(timeout=30) == 0
+    helper._pid = helper._proc = helper._requests = None
     helper.close()
 
 
@@ -161,6 +219,6 @@ def test_a_bundle_that_cannot_be_written_is_drawn_here_and_removed(result, drawn
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(figure_process.np, "savez", full_disk)
-    helper = FigureProcess()
+    helper = FigureProcess(fork=False)
     assert _draw_all(helper, result, tmp_path) == drawn_here
     assert not list(own_tmp.iterdir())
