@@ -258,9 +258,9 @@ def write_result_csv(path: str | os.PathLike, columns: Sequence[str], data: np.n
     720 000 values, take it seconds). Here the shortest text is the cost (`repr` of a double
     with 17 digits takes about half a microsecond), and a run repeats its values: a settled
     loop holds the same current, gap and estimates for thousands of steps, the mass is one
-    value. So each chunk's distinct values (distinct bit patterns, so 0.0 and -0.0 or two NaNs
-    are never merged) are formatted once, by `repr` in C, and the rows are joined from those
-    texts. tests/cosim/test_result_csv.py compares the two writers' texts.
+    value. So in each chunk a column's distinct values (distinct bit patterns, so 0.0 and -0.0
+    or two NaNs are never merged) are formatted once, by `repr` in C, and the rows are joined
+    from those texts. tests/cosim/test_result_csv.py compares the two writers' texts.
     """
     data = np.asarray(data, dtype=np.float64)
     if data.ndim != 2 or data.shape[1] != len(columns):
@@ -272,12 +272,18 @@ def write_result_csv(path: str | os.PathLike, columns: Sequence[str], data: np.n
 
 
 def _csv_rows(chunk: np.ndarray) -> str:
-    """The lines of a chunk of rows, each ending in a newline."""
-    bits = np.ascontiguousarray(chunk).view(np.uint64).ravel()
-    distinct, where = np.unique(bits, return_inverse=True)
-    texts = np.array(list(map(repr, distinct.view(np.float64).tolist())), dtype=object)
-    rows = texts[where].reshape(chunk.shape).tolist()
-    return "\n".join(map(",".join, rows)) + "\n"
+    """The lines of a chunk of rows, each ending in a newline, formatted column by column: a
+    column of mostly distinct values (the time, a transient) value by value, any other from
+    the texts of its distinct values."""
+    columns = []
+    for column in np.ascontiguousarray(chunk.T):
+        distinct, where = np.unique(column.view(np.uint64), return_inverse=True)
+        if 2 * len(distinct) > len(column):
+            columns.append(list(map(repr, column.tolist())))
+        else:
+            texts = np.array(list(map(repr, distinct.view(np.float64).tolist())), dtype=object)
+            columns.append(texts[where].tolist())
+    return "\n".join(map(",".join, zip(*columns, strict=True))) + "\n"
 
 
 def _write_csv(result) -> Callable[[Path], None]:
