@@ -8,8 +8,9 @@ a function of:
 
 - the controller's name, every field of the linear model (each matrix's dtype, shape and
   bytes), the communication step and the design options (their exact `repr`);
-- the code that designs: the source of every module of the `controllers` package, and this
-  module's FORMAT;
+- the code that designs: the source of every module of the `controllers` package, the source
+  file of the design function given (cosim.run, whose function also checks the design), and
+  this module's FORMAT;
 - the libraries it calls: numpy's version, the installed scipy and python-control
   distributions (their dist-info folders, found without importing them), the Python version
   and the platform.
@@ -30,6 +31,7 @@ used designs (a sweep that redesigns for each perturbed plant would otherwise fi
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import math
 import os
@@ -64,7 +66,7 @@ def cached_design(design: Design, name: str, model: LinearModel, step_s: float,
     design must be a function of those arguments alone (the key is of them, not of it). Only a
     design that returned is kept: one that raised is made (and raises) every time.
     """
-    key = design_key(name, model, step_s, options)
+    key = design_key(design, name, model, step_s, options)
     path = cache_folder() / f"{key}.json"
     ctrl = _read(path, key)
     if ctrl is not None and (ctrl.name, ctrl.step_s, ctrl.u_limit_V) != (
@@ -76,7 +78,8 @@ def cached_design(design: Design, name: str, model: LinearModel, step_s: float,
     return ctrl
 
 
-def design_key(name: str, model: LinearModel, step_s: float, options: dict) -> str:
+def design_key(design: Design, name: str, model: LinearModel, step_s: float,
+               options: dict) -> str:
     """The SHA-256 of what a design is a function of (see the module's docstring)."""
     digest = hashlib.sha256()
 
@@ -89,6 +92,7 @@ def design_key(name: str, model: LinearModel, step_s: float, options: dict) -> s
     for source in _design_sources():
         part(source.name)
         part(source.read_bytes())
+    part(_code_of(design))
     part(repr((np.__version__, *map(_distribution, _LIBRARIES), sys.version, sys.platform)))
     part(repr(name))
     for f in fields(model):
@@ -107,6 +111,16 @@ def _design_sources() -> list[Path]:
     import controllers
 
     return sorted(Path(controllers.__file__).parent.glob("*.py"))
+
+
+def _code_of(design: Design) -> bytes:
+    """The source file of the design function (all of it: reading it costs less than finding
+    the function in it, and any change is another key), else (none to be had) its name."""
+    try:
+        return Path(inspect.getsourcefile(design)).read_bytes()
+    except (OSError, TypeError):
+        kind = design if hasattr(design, "__qualname__") else type(design)
+        return f"{kind.__module__}.{kind.__qualname__}".encode()
 
 
 def _distribution(name: str) -> str:

@@ -15,7 +15,7 @@ import pytest
 
 from controllers import DiscreteController, design_controller, paper_model
 from cosim import design_cache
-from cosim.design_cache import cache_folder, cached_design, design_key
+from cosim.design_cache import cache_folder, cached_design
 from cosim.errors import ConfigError
 from cosim.run import _checked_design
 from fmu.parameters import PAPER
@@ -42,6 +42,11 @@ class Counting:
     def __call__(self, name, model, step_s, options):
         self.calls += 1
         return _checked_design(name, model, step_s, options)
+
+
+def design_key(*args) -> str:
+    """The key cached_design(Counting(), *args) uses."""
+    return design_cache.design_key(Counting(), *args)
 
 
 def _same(a: DiscreteController, b: DiscreteController) -> bool:
@@ -84,6 +89,10 @@ def test_every_input_is_part_of_the_key(monkeypatch, tmp_path):
     ]
     assert len({base, *changed}) == len(changed) + 1
     assert design_key("dobc", MODEL, 1e-3, dict(reversed(OPTIONS.items()))) == base
+    # the design function (cosim.run's checks the design too)
+    assert design_cache.design_key(_checked_design, "dobc", MODEL, 1e-3, OPTIONS) != base
+    assert design_cache.design_key(design_controller, "dobc", MODEL, 1e-3, OPTIONS) not in (
+        base, design_cache.design_key(_checked_design, "dobc", MODEL, 1e-3, OPTIONS))
     # the design code: an edited controllers module is another key
     edited = tmp_path / "design.py"
     edited.write_text("# edited\n")
