@@ -88,11 +88,17 @@ def prepare_dir(out_dir: Path) -> Path:
 
 class RunFolder:
     """An output folder claimed by one run: created, locked, cleared of a killed run's
-    temporaries; `with RunFolder(path) as folder:` holds it until the block ends."""
+    temporaries; `with RunFolder(path) as folder:` holds it until the block ends.
 
-    def __init__(self, path: str | os.PathLike) -> None:
+    figures_ahead: once claimed, start the process that will draw the run's figures
+    (cosim.figure_process), so that it imports matplotlib while the run simulates.
+    """
+
+    def __init__(self, path: str | os.PathLike, figures_ahead: bool = False) -> None:
         self.path = Path(path)
         self._lock: int | None = None
+        self._figures_ahead = figures_ahead
+        self.figures = None  # the FigureProcess, while claimed with figures_ahead
 
     def __enter__(self) -> RunFolder:
         self.claim()
@@ -144,8 +150,15 @@ class RunFolder:
         except BaseException:
             self.release()
             raise
+        if self._figures_ahead:
+            from cosim.figure_process import FigureProcess
+
+            self.figures = FigureProcess()
 
     def release(self) -> None:
+        if self.figures is not None:
+            self.figures.close()
+            self.figures = None
         if self._lock is not None:
             os.close(self._lock)  # closing the last descriptor releases the flock
             self._lock = None
@@ -242,19 +255,35 @@ def write_result_csv(path: str | os.PathLike, columns: Sequence[str], data: np.n
     '1e-05', '1.2345e+20').
 
     fmpy's writer reads the array element by element through a record view (60 s of a run,
-    720 000 values, take it seconds); here each chunk of rows becomes one list of Python floats
-    and is formatted by `repr` in C. tests/cosim/test_result_csv.py compares the two texts.
+    720 000 values, take it seconds). Here the shortest text is the cost (`repr` of a double
+    with 17 digits takes about half a microsecond), and a run repeats its values: a settled
+    loop holds the same current, gap and estimates for thousands of steps, the mass is one
+    value. So in each chunk a column's distinct values (distinct bit patterns, so 0.0 and -0.0
+    or two NaNs are never merged) are formatted once, by `repr` in C, and the rows are joined
+    from those texts. tests/cosim/test_result_csv.py compares the two writers' texts.
     """
     data = np.asarray(data, dtype=np.float64)
     if data.ndim != 2 or data.shape[1] != len(columns):
         raise ValueError(f"data of shape {data.shape} for {len(columns)} columns")
-    row = ",".join(["{!r}"] * len(columns)).format
     with open(path, "w", newline="\n") as f:
         f.write(",".join(f'"{c}"' for c in columns) + "\n")
         for start in range(0, len(data), CSV_CHUNK_ROWS):
-            rows = data[start:start + CSV_CHUNK_ROWS].tolist()
-            f.write("\n".join([row(*values) for values in rows]))
-            f.write("\n")
+            f.write(_csv_rows(data[start:start + CSV_CHUNK_ROWS]))
+
+
+def _csv_rows(chunk: np.ndarray) -> str:
+    """The lines of a chunk of rows, each ending in a newline, formatted column by column: a
+    column of mostly distinct values (the time, a transient) value by value, any other from
+    the texts of its distinct values."""
+    columns = []
+    for column in np.ascontiguousarray(chunk.T):
+        distinct, where = np.unique(column.view(np.uint64), return_inverse=True)
+        if 2 * len(distinct) > len(column):
+            columns.append(list(map(repr, column.tolist())))
+        else:
+            texts = np.array(list(map(repr, distinct.view(np.float64).tolist())), dtype=object)
+            columns.append(texts[where].tolist())
+    return "\n".join(map(",".join, zip(*columns, strict=True))) + "\n"
 
 
 def _write_csv(result) -> Callable[[Path], None]:
@@ -263,7 +292,9 @@ def _write_csv(result) -> Callable[[Path], None]:
     return lambda tmp: write_result_csv(tmp, traj.columns, traj.data)
 
 
-def _write_figure(result, name: str) -> Callable[[Path], None]:
+def _write_figure(result, name: str, folder: RunFolder) -> Callable[[Path], None]:
+    if folder.figures is not None:
+        return lambda tmp: folder.figures.draw(result, name, tmp)
     from cosim.plots import run_figure, save_run_figure
 
     return lambda tmp: save_run_figure(run_figure(result, name), tmp)
@@ -287,7 +318,8 @@ def write_run(result, out: str | os.PathLike | RunFolder, plot: bool = True) -> 
     interrupted = False
     try:
         for name in planned:
-            writer = _write_csv(result) if name == "result.csv" else _write_figure(result, name)
+            writer = (_write_csv(result) if name == "result.csv"
+                      else _write_figure(result, name, out))
             try:
                 staged[name] = out.stage(name, writer)
             except OSError as e:
