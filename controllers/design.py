@@ -8,14 +8,56 @@ way: importing python-control costs about a second (it imports matplotlib.pyplot
 scipy.signal), ten times the 5 s run it would precede. tests/controllers/test_design.py checks
 that both give python-control's numbers to the last bit. The LQR-I, a baseline, uses
 python-control itself, imported when it is designed.
+
+`CONTROLLER_KINDS` at the end is the one list of the controllers: each one's design function,
+its options (a dataclass whose fields carry their defaults, help text and rule) and whether it
+has a disturbance observer. The command line, the sweep config, `cosim.run.run_on` and the
+option rules (cosim.options) are made from it; a new controller is a design function, its
+options and an entry there.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import Field, asdict, dataclass, field, fields
 
 import numpy as np
 
 from controllers.discrete import DiscreteController
 from controllers.linear_model import LinearModel
+
+
+def option(default, *, help: str, kind: type = float, **rule):
+    """A design option: a dataclass field with its help text, its kind (float, int, bool) and
+    its rule (cosim.options.Rule's keywords: positive, minimum, optional, ...)."""
+    return field(default=default, metadata={"help": help, "kind": kind, "rule": rule})
+
+
+@dataclass(frozen=True)
+class ObserverOptions:
+    """The observer gain of the DOBC (eq. 28), which LQR-I also matches its poles to."""
+
+    # L = gain·I must make −L·Bld Hurwitz (Theorem 1): a positive gain
+    observer_gain: float = option(15.0, help="DOBC observer gain, L = value·I (eq. 28)",
+                                  positive=True)
+
+
+@dataclass(frozen=True)
+class LqrOptions:
+    """The plain LQR has no options: its weights are the paper's (21)."""
+
+
+@dataclass(frozen=True)
+class LqriOptions(ObserverOptions):
+    """LQR-I: the weight on the gap integral; without one, the DOBC loop's slowest pole."""
+
+    # an LQR weight: Q > 0
+    integral_weight: float | None = option(
+        None, help="LQR-I weight on the gap integral (default: matches the DOBC loop's "
+        "slowest pole)", positive=True, optional=True)
+
+
+OBSERVER_GAIN = ObserverOptions.observer_gain  # the design functions' default
 
 
 def lqr_gain(model: LinearModel, Q: np.ndarray | None = None, R: float = 0.1) -> np.ndarray:
@@ -69,7 +111,7 @@ def design_lqr(model: LinearModel, step_s: float, u_limit_V: float | None = None
 
 
 def design_dobc(
-    model: LinearModel, step_s: float, observer_gain: float = 15.0,
+    model: LinearModel, step_s: float, observer_gain: float = OBSERVER_GAIN,
     u_limit_V: float | None = None,
 ) -> DiscreteController:
     """Composite DOBC (22): u = Kx·x + Kd·d̂, with Bld = I and L = observer_gain·I (eq. 28)."""
@@ -106,7 +148,7 @@ def slowest_pole(A_cl: np.ndarray) -> float:
     return float(np.max(np.linalg.eigvals(A_cl).real))
 
 
-def matched_integral_weight(model: LinearModel, observer_gain: float = 15.0) -> float:
+def matched_integral_weight(model: LinearModel, observer_gain: float = OBSERVER_GAIN) -> float:
     """The LQR-I integral weight whose slowest closed-loop pole equals the DOBC loop's.
 
     A fair baseline has the same dominant dynamics as the design it is compared with: the DOBC
@@ -131,7 +173,7 @@ def matched_integral_weight(model: LinearModel, observer_gain: float = 15.0) -> 
 
 def design_lqri(
     model: LinearModel, step_s: float, integral_weight: float | None = None,
-    u_limit_V: float | None = None, observer_gain: float = 15.0,
+    u_limit_V: float | None = None, observer_gain: float = OBSERVER_GAIN,
 ) -> DiscreteController:
     """LQR with integral action on the gap: u = Kx·x + Ki·ξ, ξ⁺ = ξ + h·y.
 
@@ -150,3 +192,66 @@ def design_lqri(
         gains={"Kx": Kx.ravel().tolist(), "Ki": [Ki], "integral_weight": [integral_weight]},
         u_limit_V=u_limit_V,
     )
+
+
+@dataclass(frozen=True)
+class ControllerKind:
+    """A controller by name: how to design it and which options it takes."""
+
+    name: str
+    label: str  # how tables and figures name it
+    design: Callable[..., DiscreteController]  # (model, step_s, u_limit_V=..., **options)
+    options: type  # a dataclass of its options (`option` fields)
+    has_observer: bool  # it estimates the disturbance (d̂ columns of result.csv)
+    help: str
+
+
+# The controllers, by name; a new one is an entry here.
+CONTROLLER_KINDS: dict[str, ControllerKind] = {k.name: k for k in (
+    ControllerKind("dobc", "DOBC", design_dobc, ObserverOptions, has_observer=True,
+                   help="the paper's composite DOBC"),
+    ControllerKind("lqr", "LQR", design_lqr, LqrOptions, has_observer=False,
+                   help="the paper's feedback part alone"),
+    ControllerKind("lqri", "LQR-I", design_lqri, LqriOptions, has_observer=False,
+                   help="LQR with integral action on the gap"),
+)}
+CONTROLLERS = tuple(CONTROLLER_KINDS)
+
+
+def design_options() -> dict[str, tuple[Field, tuple[str, ...]]]:
+    """Every design option of any controller: name → (its field, the controllers taking it).
+
+    An option two controllers share is one field (one default, one help text)."""
+    out: dict[str, tuple[Field, tuple[str, ...]]] = {}
+    for kind in CONTROLLER_KINDS.values():
+        for f in fields(kind.options):
+            first, users = out.get(f.name, (f, ()))
+            if first.default != f.default or first.metadata != f.metadata:
+                raise TypeError(f"design option {f.name} differs between controllers "
+                                f"{users[0]} and {kind.name}: define it once")
+            out[f.name] = (first, (*users, kind.name))
+    return out
+
+
+def design_defaults() -> dict[str, object]:
+    """Each design option's default (the one place they are written is its field)."""
+    return {name: f.default for name, (f, _) in design_options().items()}
+
+
+def design_controller(name: str, model: LinearModel, step_s: float,
+                      u_limit_V: float | None = None, **options) -> DiscreteController:
+    """The named controller for this linear model, discretised at the communication step.
+
+    options: design options by name (`design_options`); each controller takes its own and
+    ignores the others' (a sweep over controllers gives them all the same options).
+    """
+    kind = CONTROLLER_KINDS.get(name)
+    if kind is None:
+        raise ValueError(f"unknown controller {name!r}: choose one of {', '.join(CONTROLLERS)}")
+    unknown = sorted(set(options) - set(design_options()))
+    if unknown:
+        raise ValueError(f"no controller has the design option {unknown[0]!r}; they are "
+                         f"{', '.join(design_options()) or 'none'}")
+    taken = {f.name for f in fields(kind.options)}
+    chosen = kind.options(**{k: v for k, v in options.items() if k in taken})
+    return kind.design(model, step_s, u_limit_V=u_limit_V, **asdict(chosen))

@@ -4,26 +4,20 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import MISSING, fields
+from dataclasses import MISSING
 from pathlib import Path
 
-from controllers import CONTROLLERS
+from controllers import CONTROLLER_KINDS, CONTROLLERS, design_options
 from cosim.arguments import number
 from cosim.errors import ConfigError, CosimError, OutputError
+from cosim.metrics import NOT_SETTLED, REGISTRY, applies, verdict
 from cosim.options import apply, check, scenario_rule
 from cosim.plant import INTERFACES
 from cosim.plant.model_exchange import EVENT_TOL_S, INTEGRATORS
 from cosim.regress import cli as regress_cli
-from cosim.scenarios import LOAD_INCREASE, SCENARIOS, MassRamp, RandomTrack, Track
+from cosim.scenarios import MASS_KG_HELP, SCENARIO_KINDS, SCENARIOS, option_fields
 from cosim.sweep import cli as sweep_cli
 from fmu.builder import FmuBuildError
-
-SCENARIO_PARTS = (("track / load", Track), ("load", MassRamp), ("random", RandomTrack))
-# what cosim.scenarios.make_scenario puts in where a field has no default of its own
-_MISSING_DEFAULTS = {
-    "mass_start_kg": " (default: --mass-kg)",
-    "mass_end_kg": f" (default: the start mass + {LOAD_INCREASE * 100:g} %%)",
-}
 
 
 class _Version(argparse.Action):
@@ -50,22 +44,47 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
+def _flag(name: str) -> str:
+    return f"--{name.replace('_', '-')}"
+
+
+def _help(text: str) -> str:
+    return text.replace("%", "%%")  # argparse formats help with %
+
+
 def _add_scenario_options(parser: argparse.ArgumentParser) -> None:
+    """One flag per scenario option (cosim.scenarios: each part's fields), grouped by the
+    first scenario that takes it, each saying which scenarios take it."""
     parser.add_argument("--mass-kg", dest="sc_mass_kg", type=number(float), metavar="X",
-                        help="constant suspended mass, or where the load ramp starts "
-                        "(default Ms)")
-    seen = set()
-    for used_by, cls in SCENARIO_PARTS:
-        group = parser.add_argument_group(f"scenario options ({used_by})")
-        for f in fields(cls):
-            if f.name in seen:
-                continue
-            seen.add(f.name)
-            default = _MISSING_DEFAULTS.get(f.name, "") if f.default is MISSING else (
-                f" (default {f.default})")
-            group.add_argument(f"--{f.name.replace('_', '-')}", dest=f"sc_{f.name}",
-                               type=number(int if f.name == "seed" else float), metavar="X",
-                               help=f"{cls.__name__}.{f.name}{default}")
+                        help=MASS_KG_HELP)
+    groups: dict[tuple[str, ...], argparse._ArgumentGroup] = {}
+    for name, (f, users) in option_fields().items():
+        if users not in groups:
+            groups[users] = parser.add_argument_group(
+                f"scenario options ({' / '.join(users)})")
+        unit = f" [{f.metadata['unit']}]" if f.metadata["unit"] else ""
+        default = (f"default: {f.metadata['default_text']}" if f.default is MISSING
+                   else f"default {f.default}")
+        groups[users].add_argument(
+            _flag(name), dest=f"sc_{name}", metavar="X",
+            type=number(int if f.type in (int, "int") else float),
+            help=_help(f"{f.metadata['help']}{unit} ({default})"))
+
+
+def _add_design_options(parser: argparse.ArgumentParser) -> None:
+    """One flag per design option (controllers.design: each controller's options)."""
+    group = parser.add_argument_group("controller options")
+    for name, (f, users) in design_options().items():
+        default = "" if f.default is None else f" (default {f.default:g})"
+        group.add_argument(_flag(name), dest=f"design_{name}", metavar="X",
+                            type=number(f.metadata["kind"]),
+                            help=_help(f"{f.metadata['help']}{default}; used by "
+                                       f"{', '.join(users)}"))
+
+
+def _design_options(args: argparse.Namespace) -> dict:
+    """The design options given (the others keep their defaults, controllers.design)."""
+    return {k[7:]: v for k, v in vars(args).items() if k.startswith("design_") and v is not None}
 
 
 def _scenario_options(args: argparse.Namespace) -> dict:
@@ -75,16 +94,17 @@ def _scenario_options(args: argparse.Namespace) -> dict:
 # `run` options by argparse dest → cosim.options name: each is checked by its rule, the same
 # as in a sweep config and the Python API, and a bad one is a ConfigError naming the flag
 _RUN_OPTIONS = {"step": "step_s", "start": "start_s", "stop": "stop_s", "rtol": "rtol",
-                "observer_gain": "observer_gain", "integral_weight": "integral_weight",
                 "record_every": "record_every", "timeout": "timeout_s",
                 "event_tol": "event_tol_s"}
 
 
 def _check_run_arguments(args: argparse.Namespace) -> None:
     for dest, name in _RUN_OPTIONS.items():
-        check(name, getattr(args, dest), label=f"--{dest.replace('_', '-')}")
+        check(name, getattr(args, dest), label=_flag(dest))
+    for name, value in _design_options(args).items():
+        check(name, value, label=_flag(name))
     for name, value in _scenario_options(args).items():
-        apply(scenario_rule(name), value, f"--{name.replace('_', '-')}")
+        apply(scenario_rule(name), value, _flag(name))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -99,10 +119,14 @@ def build_parser() -> argparse.ArgumentParser:
                      "(default: none, the project's own names)")
     run.add_argument("--interface", choices=INTERFACES,
                      help="Co-Simulation or Model Exchange (default: the map's, else cs)")
-    run.add_argument("--controller", choices=CONTROLLERS, default="dobc",
-                     help="the paper's composite DOBC, or a baseline (default dobc)")
-    run.add_argument("--scenario", choices=SCENARIOS, default="track",
-                     help="disturbance scenario, docs/model.md (default track)")
+    run.add_argument("--controller", choices=CONTROLLERS, default=CONTROLLERS[0],
+                     help=_help("; ".join(f"{k.name}: {k.help}" for k in
+                                          CONTROLLER_KINDS.values())
+                                + f" (default {CONTROLLERS[0]})"))
+    run.add_argument("--scenario", choices=SCENARIOS, default=SCENARIOS[0],
+                     help=_help("disturbance scenario, docs/model.md: " + "; ".join(
+                         f"{k.name}: {k.help}" for k in SCENARIO_KINDS.values())
+                         + f" (default {SCENARIOS[0]})"))
     run.add_argument("--step", type=number(float), default=1e-3, metavar="S",
                      help="communication step [s] (default 0.001)")
     run.add_argument("--start", type=number(float), default=0.0, metavar="T",
@@ -117,11 +141,6 @@ def build_parser() -> argparse.ArgumentParser:
                      help="ME: Dormand-Prince 5(4) (default) or CVode BDF, for a stiff plant")
     run.add_argument("--voltage-limit", action="store_true",
                      help="clip |V_coil - Vo| to Table II's 3·Io·Rc (default: no limit)")
-    run.add_argument("--observer-gain", type=number(float), default=15.0, metavar="L",
-                     help="DOBC observer gain, L = value·I (default 15, eq. 28)")
-    run.add_argument("--integral-weight", type=number(float), metavar="Q",
-                     help="LQR-I weight on the gap integral (default: matches the DOBC loop's "
-                     "slowest pole)")
     run.add_argument("--out", type=Path, help="output folder "
                      "(default results/run-<scenario>-<controller>/)")
     run.add_argument("--no-plot", action="store_true",
@@ -134,6 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
                      "not maglev-cosim")
     run.add_argument("--timeout", type=number(float), metavar="S",
                      help="with --isolate: the longest one FMI call may take (default 10 s)")
+    _add_design_options(run)
     _add_scenario_options(run)
 
     rep = sub.add_parser("reproduce", help="the paper's figures 2-5 and a comparison table")
@@ -175,8 +195,7 @@ def _run(args: argparse.Namespace) -> int:
                          controller=args.controller, scenario=args.scenario, step_s=args.step,
                          start_s=args.start, stop_s=args.stop,
                          rtol=args.rtol, voltage_limit=args.voltage_limit,
-                         observer_gain=args.observer_gain,
-                         integral_weight=args.integral_weight,
+                         **_design_options(args),
                          scenario_options=_scenario_options(args), isolate=args.isolate,
                          timeout_s=args.timeout, record_every=args.record_every,
                          event_tol_s=args.event_tol, integrator=args.integrator,
@@ -192,13 +211,10 @@ def _run(args: argparse.Namespace) -> int:
         finally:  # the summary, or an error, starts on a clean line
             if progress is not None:
                 progress.close()
-    m = result.metrics
-    checks = "; ".join(f"{k} {'pass' if c['pass'] else 'FAIL'}" for k, c in result.table_ii.items())
-    print(f"{result.status}: peak gap deviation {m['peak_gap_dev_m'] * 1e3:.3f} mm, "
-          f"peak voltage deviation {m['peak_u_coil_V']:.2f} V, "
-          f"settling {m['settling_time_s']:.3f} s, "
-          f"steady-state error {m['steady_state_error_m'] * 1e3:.2e} mm")
-    print(f"Table II: {checks}")
+    print(f"{result.status}: {_metrics_line(result)}")
+    print("Table II: " + "; ".join(f"{k} {verdict(c)}" + (f" ({c['note']})" if "note" in c
+                                                           else "")
+                                   for k, c in result.table_ii.items()))
     if result.trajectory.limited_steps:
         print(f"voltage limit active in {result.trajectory.limited_steps} steps")
     if result.events is not None:
@@ -224,6 +240,23 @@ def _run(args: argparse.Namespace) -> int:
         print(f"error: {result.message}", file=sys.stderr)
         return 1
     return 0
+
+
+def _metrics_line(result) -> str:
+    """Each metric that means something for the run's scenario (cosim.metrics), by its label;
+    a settling time of a run that has not settled is only where it stopped, and says so."""
+    scenario = result.config["scenario"]["name"]
+    parts = []
+    for name, metric in REGISTRY.items():
+        if not applies(name, scenario):
+            continue
+        value = result.metrics[name]
+        check = result.table_ii.get(name, {})
+        if check.get("note") == NOT_SETTLED:
+            parts.append(f"not settled in {metric.shown(value)}")
+        else:
+            parts.append(f"{metric.label} {metric.shown(value)}")
+    return ", ".join(parts)
 
 
 def _events_line(events: list) -> str:

@@ -1,4 +1,9 @@
-"""Performance measures of a run, and the paper's Table II limits.
+"""Performance measures of a run, the paper's Table II limits, and the verdicts on them.
+
+`REGISTRY` is the one list of the metrics: each one's name, unit, labels, definition, Table II
+limit and which scenarios its check applies to. The sweep table's columns, the sweep figures'
+axis labels, the printed summary of `maglev-cosim run` and the README's table of metrics are
+made from it (tests/cosim/test_registries.py checks the README against it).
 
 | metric               | unit | definition                                                    |
 |----------------------|------|---------------------------------------------------------------|
@@ -8,25 +13,97 @@
 | steady_state_error_m | m    | gap − Go at the end of the run                                |
 | rms_gap_dev_m        | m    | RMS of gap − Go                                               |
 | rms_accel_m_s2       | m/s² | RMS of the magnet's vertical acceleration (ride quality)      |
+
+A check is `pass`, `FAIL` or `n/a` ("pass" True, False or None in `table_ii_checks`): settling
+and steady state apply only to a scenario whose disturbance ends, so that the loop can settle
+(cosim.scenarios, `ScenarioKind.settles`); a run whose gap is still outside the settling band
+at its stop time has not settled, and fails settling whatever time it reports.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import numpy as np
 
 SETTLING_BAND = 0.02  # settling: within 2 % of the peak deviation
-METRICS = ("peak_gap_dev_m", "peak_u_coil_V", "settling_time_s", "steady_state_error_m",
-           "rms_gap_dev_m", "rms_accel_m_s2")
+NOT_SETTLED = "not settled by the stop time"  # the note of a settling check that fails so
+
+
+def _always(scenario: str) -> bool:
+    return True
+
+
+def _settling_scenarios(scenario: str) -> bool:
+    """Whether the scenario's disturbance ends, so that the loop can settle."""
+    from cosim.scenarios import settles
+
+    return settles(scenario)
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One performance measure of a run: what it is called, measured in, and judged by."""
+
+    name: str  # its key in summary.json, the sweep table and `RunResult.metrics`
+    unit: str  # SI, as stored
+    definition: str  # one line, for the docs
+    label: str  # the printed summary's words ("peak gap deviation 5.281 mm")
+    axis: str  # a figure's axis label, without the unit
+    scale: float = 1.0  # from the SI value to the shown one
+    shown_unit: str = ""  # the unit shown (default: the SI unit)
+    shown_format: str = ".3f"
+    # Table II's limit from the design's Go, Io, Rc; None: the metric has no check
+    limit: Callable[[float, float, float], float] | None = None
+    applies_to: Callable[[str], bool] = _always  # scenario name → whether the check applies
+
+    @property
+    def display_unit(self) -> str:
+        return self.shown_unit or self.unit
+
+    @property
+    def axis_label(self) -> str:
+        return f"{self.axis} [{self.display_unit}]"
+
+    def shown(self, value: float) -> str:
+        """The value as the printed summary shows it, with its unit."""
+        return f"{value * self.scale:{self.shown_format}} {self.display_unit}"
+
+
+REGISTRY: dict[str, Metric] = {m.name: m for m in (
+    Metric("peak_gap_dev_m", "m", "max |gap − Go|", "peak gap deviation",
+           "peak air-gap deviation", 1e3, "mm",
+           limit=lambda Go, Io, Rc: 0.0075),  # Table II: maximum air gap deviation 0.0075 m
+    Metric("peak_u_coil_V", "V", "max |V_coil − Vo|", "peak voltage deviation",
+           "peak coil voltage deviation", shown_format=".2f",
+           limit=lambda Go, Io, Rc: 3 * Io * Rc),  # Table II: 300 V = 3·Io·Rc
+    Metric("settling_time_s", "s",
+           "last time |gap − Go| exceeds 2 % of its peak, from scenario start", "settling",
+           "settling time", limit=lambda Go, Io, Rc: 3.0,  # Table II: settling time ≤ 3 s
+           applies_to=_settling_scenarios),
+    Metric("steady_state_error_m", "m", "gap − Go at the end of the run", "steady-state error",
+           "steady-state gap error", 1e3, "mm", ".2e",
+           # Table II: zero (judged within the settling band)
+           limit=lambda Go, Io, Rc: 0.0, applies_to=_settling_scenarios),
+    Metric("rms_gap_dev_m", "m", "RMS of gap − Go", "RMS gap deviation", "RMS gap deviation",
+           1e3, "mm"),
+    Metric("rms_accel_m_s2", "m/s²", "RMS of the magnet's vertical acceleration (ride quality)",
+           "RMS acceleration", "RMS vertical acceleration"),
+)}
+METRICS = tuple(REGISTRY)
+CHECKS = tuple(name for name, m in REGISTRY.items() if m.limit is not None)  # Table II's
 
 
 def table_ii_limits(Go: float, Io: float, Rc: float) -> dict[str, float]:
     """Table II of the paper, in SI."""
-    return {
-        "peak_gap_dev_m": 0.0075,  # Table II: maximum air gap deviation 0.0075 m
-        "peak_u_coil_V": 3 * Io * Rc,  # Table II: 300 V = 3·Io·Rc
-        "settling_time_s": 3.0,  # Table II: settling time ≤ 3 s
-        "steady_state_error_m": 0.0,  # Table II: zero (judged within the settling band)
-    }
+    return {name: REGISTRY[name].limit(Go, Io, Rc) for name in CHECKS}
+
+
+def applies(metric: str, scenario: str) -> bool:
+    """Whether the metric's check (and its line in the printed summary) means anything for
+    this scenario."""
+    return REGISTRY[metric].applies_to(scenario)
 
 
 class MetricsStream:
@@ -119,20 +196,41 @@ def compute_metrics(
     }
 
 
-def table_ii_checks(metrics: dict[str, float], limits: dict[str, float]) -> dict[str, dict]:
-    """Each Table II limit with the measured value and pass/fail.
+def settled(metrics: dict[str, float]) -> bool:
+    """Whether the gap is inside the settling band at the end of the run: if not, the settling
+    time is only when the run stopped."""
+    return abs(metrics["steady_state_error_m"]) <= SETTLING_BAND * metrics["peak_gap_dev_m"]
+
+
+def table_ii_checks(metrics: dict[str, float], limits: dict[str, float],
+                    scenario: str) -> dict[str, dict]:
+    """Each Table II limit with the measured value and pass (True), FAIL (False) or n/a (None,
+    with a note: the check does not apply to this scenario).
 
     "Zero steady-state error" is judged with the settling band: the final deviation must be
-    within 2 % of the peak, the same band the settling time uses.
+    within 2 % of the peak, the same band the settling time uses. A run that has not settled
+    by its stop time fails settling (note "not settled").
     """
-    steady_state_tolerance_m = SETTLING_BAND * metrics["peak_gap_dev_m"]
     checks = {}
-    for key in ("peak_gap_dev_m", "peak_u_coil_V", "settling_time_s"):
-        checks[key] = {"limit": limits[key], "value": metrics[key],
-                       "pass": bool(metrics[key] <= limits[key])}
-    sse = abs(metrics["steady_state_error_m"])
-    checks["steady_state_error_m"] = {
-        "limit": limits["steady_state_error_m"], "tolerance": steady_state_tolerance_m,
-        "value": metrics["steady_state_error_m"], "pass": bool(sse <= steady_state_tolerance_m),
-    }
+    for key in CHECKS:
+        if key == "steady_state_error_m":
+            tolerance = SETTLING_BAND * metrics["peak_gap_dev_m"]
+            check = {"limit": limits[key], "tolerance": tolerance, "value": metrics[key],
+                     "pass": bool(abs(metrics[key]) <= tolerance)}
+        else:
+            check = {"limit": limits[key], "value": metrics[key],
+                     "pass": bool(metrics[key] <= limits[key])}
+        if not applies(key, scenario):
+            check["pass"] = None
+            check["note"] = (f"does not apply to the {scenario} scenario, which has no end "
+                             "to settle after")
+        elif key == "settling_time_s" and check["pass"] and not settled(metrics):
+            check["pass"] = False
+            check["note"] = NOT_SETTLED
+        checks[key] = check
     return checks
+
+
+def verdict(check: dict) -> str:
+    """A check's verdict as printed: pass, FAIL or n/a."""
+    return "n/a" if check["pass"] is None else "pass" if check["pass"] else "FAIL"

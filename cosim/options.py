@@ -19,11 +19,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers import CONTROLLERS
+from controllers import CONTROLLERS, design_options
 from cosim.errors import ConfigError
 from cosim.plant import INTERFACES
 from cosim.plant.model_exchange import INTEGRATORS
-from cosim.scenarios import NON_NEGATIVE, POSITIVE, SCENARIOS
+from cosim.scenarios import SCENARIOS, option_fields, option_rule
 
 # multiprocessing waits on the plant's pipe with poll(2), whose timeout is a C int of
 # milliseconds (~24.8 days): beyond it Python raises OverflowError in the middle of a run
@@ -99,22 +99,24 @@ RULES: dict[str, Rule] = {
     "stop_s": Rule(float),
     "start_s": Rule(float),
     "voltage_limit": Rule(bool),
-    "observer_gain": Rule(float, positive=True),  # L = gain·I must be Hurwitz (Theorem 1)
-    "integral_weight": Rule(float, positive=True, optional=True),  # an LQR weight: Q > 0
     "record_every": Rule(int, minimum=1),
     "event_tol_s": Rule(float, positive=True, below=1.0),  # Model Exchange: event location
     "integrator": Rule(str, choices=INTEGRATORS),  # Model Exchange
 }
+# each controller's design options, by the rule their field gives (controllers.design)
+RULES |= {name: Rule(f.metadata["kind"], **f.metadata["rule"])
+          for name, (f, _) in design_options().items()}
 PLANT_PARAMETER = Rule(float)  # an FMU start value: any finite number, its sign is the FMU's
 
 
 def scenario_rule(name: str) -> Rule:
-    """The rule of one scenario option (cosim.scenarios says which must be positive)."""
-    if name == "seed":
-        return Rule(int, minimum=0)
-    if name in POSITIVE or name == "mass_kg":
-        return Rule(float, positive=True)
-    return Rule(float, minimum=0.0 if name in NON_NEGATIVE else None)
+    """The rule of one scenario option (each part's field says which must be positive)."""
+    found = option_fields().get(name)
+    kind = int if found is not None and found[0].type in (int, "int") else float
+    rule = option_rule(name)
+    if rule == "positive":
+        return Rule(kind, positive=True)
+    return Rule(kind, minimum=0 if rule == "non_negative" else None)
 
 
 def check(name: str, value, label: str | None = None):

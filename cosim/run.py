@@ -19,11 +19,13 @@ from controllers import (
     DiscreteController,
     LinearModel,
     design_controller,
+    design_defaults,
+    design_options,
     paper_model,
 )
 from cosim.errors import ConfigError
 from cosim.master import Trajectory, grid_size, simulate
-from cosim.metrics import table_ii_checks, table_ii_limits
+from cosim.metrics import CHECKS, table_ii_checks, table_ii_limits
 from cosim.options import check_options
 from cosim.plant import FmuPlant
 from cosim.plant.map import PlantMap, load_plant_map
@@ -107,16 +109,12 @@ def _design(name: str, model: LinearModel, step_s: float, **options) -> Discrete
     return replace(_DESIGNS[key])
 
 
-# the design options a user sets (run_on's defaults); others are the model's or the limit's
-_DESIGN_DEFAULTS = {"observer_gain": 15.0, "integral_weight": None}
-
-
 def _checked_design(name: str, model: LinearModel, step_s: float,
                     options: dict) -> DiscreteController:
     """design_controller, or a ConfigError naming the design options it cannot work with: an
     extreme gain or weight (finite, positive) can fail to solve or give gains that overflow."""
     given = ", ".join(f"{k} = {v:g}" for k, v in options.items()
-                      if v is not None and v != _DESIGN_DEFAULTS.get(k, v))
+                      if v is not None and v != design_defaults().get(k, v))
     what = f"the {name} controller" + (f" with {given}" if given else "")
     hint = "choose a value nearer the default" if given else "check the linear model"
     try:
@@ -171,8 +169,6 @@ def run_on(
     stop_s: float = 5.0,
     start_s: float = 0.0,
     voltage_limit: bool = False,
-    observer_gain: float = 15.0,
-    integral_weight: float | None = None,
     scenario_options: dict | None = None,
     plant_parameters: dict[str, float] | None = None,
     model: LinearModel | None = None,
@@ -180,8 +176,12 @@ def run_on(
     record_every: int = 1,
     operating_point: OperatingPoint | None = None,
     progress: Callable[[int], None] | None = None,
+    **design: float | None,
 ) -> RunResult:
     """One closed loop on an open plant (which is started here; reset it between runs).
+
+    design: the controllers' design options by name (controllers.design_options: the DOBC's
+    observer_gain, LQR-I's integral_weight, ...), each at its default unless given.
 
     operating_point: what the controller regulates about; default, the plant interface's
     (a sweep that redesigns for perturbed parameters passes theirs).
@@ -194,10 +194,15 @@ def run_on(
 
     Every option is checked by its rule in cosim.options: a bad one is a ConfigError naming it.
     """
+    unknown = sorted(set(design) - set(design_options()))
+    if unknown:
+        raise ConfigError(f"run_on() has no option {unknown[0]!r}; the design options are "
+                          f"{', '.join(design_options())}")
+    design = design_defaults() | design
     o = check_options({
         "controller": controller, "scenario": scenario, "step_s": step_s, "stop_s": stop_s,
-        "start_s": start_s, "voltage_limit": voltage_limit, "observer_gain": observer_gain,
-        "integral_weight": integral_weight, "scenario_options": scenario_options,
+        "start_s": start_s, "voltage_limit": voltage_limit, **design,
+        "scenario_options": scenario_options,
         "plant_parameters": plant_parameters, "record_every": record_every})
     controller, scenario, step_s, stop_s, start_s = (
         o[k] for k in ("controller", "scenario", "step_s", "stop_s", "start_s"))
@@ -222,7 +227,7 @@ def run_on(
     model = model or paper_model(params)
     ctrl = _design(controller, model, step_s,
                    u_limit_V=limits["peak_u_coil_V"] if o["voltage_limit"] else None,
-                   observer_gain=o["observer_gain"], integral_weight=o["integral_weight"])
+                   **{name: o[name] for name in design})
     config = {
         "plant": _display_path(plant.path), "interface": plant.kind, "controller": controller,
         "scenario": sc.describe(), "step_s": step_s, "start_s": start_s, "stop_s": stop_s,
@@ -239,10 +244,11 @@ def run_on(
                     record_every=o["record_every"], operating_point=operating_point,
                     progress=progress)
     metrics = traj.metrics
-    checks = table_ii_checks(metrics, limits)
+    checks = table_ii_checks(metrics, limits, scenario)
     if traj.status != "completed":
-        for check in checks.values():  # a run that stopped early has not shown it meets one
-            check["pass"] = False
+        for key in CHECKS:  # a run that stopped early has not shown it meets one that applies
+            if checks[key]["pass"] is not None:
+                checks[key]["pass"] = False
     return RunResult(
         trajectory=traj, metrics=metrics, table_ii=checks,
         gains=ctrl.gains, config=config, status=traj.status, message=traj.message,
@@ -303,8 +309,8 @@ def run(
     with `integrator` "dopri5" (default) or "cvode" (stiff) at rtol, dopri5's state events
     located to event_tol_s; see cosim.plant.model_exchange).
     options: those of `run_on` (controller, scenario, step_s, stop_s, start_s, voltage_limit
-    — clip |V_coil − Vo| to Table II's 3·Io·Rc —, observer_gain, integral_weight,
-    scenario_options, plant_parameters, progress).
+    — clip |V_coil − Vo| to Table II's 3·Io·Rc —, scenario_options, plant_parameters,
+    progress, and the controllers' design options: observer_gain, integral_weight, ...).
     isolate / timeout_s: run the FMU in a child process (see open_plant); a map's
     [plant] isolate = true asks for it too.
     """
@@ -341,5 +347,6 @@ def run(
     return result
 
 
-# the keywords `run` passes on to `run_on` (all but the open plant)
-_RUN_ON_OPTIONS = tuple(inspect.signature(run_on).parameters)[1:]
+# the keywords `run` passes on to `run_on` (all but the open plant, and the design options
+# by name instead of **design)
+_RUN_ON_OPTIONS = (*tuple(inspect.signature(run_on).parameters)[1:-1], *design_options())

@@ -3,27 +3,79 @@ grid.
 
 Every scenario is a pure function of the time grid, so the master samples it once before the
 loop (zero-order hold: the value at t_k is held over [t_k, t_k + h]).
+
+`SCENARIO_KINDS` is the one list of the scenarios: each is a name, a list of disturbance parts
+and whether its disturbance ends (so that settling means something, cosim.metrics). A part is a
+frozen dataclass whose fields are its options, each with its unit, help and rule in the field's
+metadata (`option`); the command line, the sweep config and the option rules (cosim.options)
+are made from these. A part adds to the rail velocity (`rail_sampler`), or gives the suspended
+mass (`mass`), or both.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import MISSING, asdict, dataclass, field, fields
 
 import numpy as np
 
 from cosim.errors import ConfigError
 
+LOAD_INCREASE = 0.25  # docs/model.md: the load ramp adds 25 % of the nominal mass
+
+
+def option(default=MISSING, *, unit: str, help: str, rule: str = "",
+           default_text: str = ""):
+    """A part's option: a dataclass field with its unit, help text and rule ("positive",
+    "non_negative" or "" for any finite number); default_text says what a field without a
+    default takes (make_scenario fills it in)."""
+    return field(default=default, metadata={"unit": unit, "help": help, "rule": rule,
+                                            "default_text": default_text})
+
+
+class Part:
+    """What a scenario part may provide; each method's default is "nothing"."""
+
+    key = ""  # its name in Scenario.describe() and Scenario.parts
+    gives_mass = False  # whether `mass` gives the suspended mass (the plant needs its input)
+
+    def rail_sampler(self, step_s: float) -> Callable[[np.ndarray], np.ndarray] | None:
+        """Its rail velocity [m/s] on consecutive stretches of the grid, or None."""
+        return None
+
+    def mass(self, t: np.ndarray) -> np.ndarray | None:
+        """The suspended mass [kg] on the grid, or None (the scenario's constant mass_kg)."""
+        return None
+
+    @property
+    def disturbance_start_s(self) -> float | None:
+        """When its disturbance begins, if it says (settling is measured from there)."""
+        return None
+
+    @classmethod
+    def fill_defaults(cls, options: dict, mass_kg: float) -> None:
+        """Put in the options whose default depends on others (none by default)."""
+
 
 @dataclass(frozen=True)
-class Track:
+class Track(Part):
     """Gradient entry (Fig. 2): ż_t rises to speed·gradient, jerk- and acceleration-limited."""
 
-    speed_m_s: float = 15.0
-    gradient: float = 0.05
-    accel_m_s2: float = 0.5
-    jerk_m_s3: float = 1.0
-    start_s: float = 0.0
+    key = "track"
+    speed_m_s: float = option(15.0, unit="m/s", help="vehicle speed", rule="non_negative")
+    gradient: float = option(0.05, unit="", help="track gradient (rise over run)")
+    accel_m_s2: float = option(0.5, unit="m/s²", help="limit of the rail's vertical "
+                               "acceleration", rule="positive")
+    jerk_m_s3: float = option(1.0, unit="m/s³", help="limit of the rail's vertical jerk",
+                              rule="positive")
+    start_s: float = option(0.0, unit="s", help="when the gradient entry begins")
+
+    def rail_sampler(self, step_s: float) -> Callable[[np.ndarray], np.ndarray]:
+        return self.rail_velocity
+
+    @property
+    def disturbance_start_s(self) -> float:
+        return self.start_s
 
     def rail_velocity(self, t: np.ndarray) -> np.ndarray:
         v_end = self.speed_m_s * self.gradient
@@ -55,18 +107,28 @@ class Track:
 
 
 @dataclass(frozen=True)
-class MassRamp:
+class MassRamp(Part):
     """Load variation (Fig. 5, as docs/model.md defines it): a linear ramp of the suspended mass."""
 
-    mass_start_kg: float
-    mass_end_kg: float
-    ramp_start_s: float = 1.0
-    ramp_end_s: float = 3.0
+    key = "load"
+    gives_mass = True
+    mass_start_kg: float = option(unit="kg", help="suspended mass before the ramp",
+                                  rule="positive", default_text="the scenario's mass_kg")
+    mass_end_kg: float = option(unit="kg", help="suspended mass after the ramp",
+                                rule="positive",
+                                default_text=f"the start mass + {LOAD_INCREASE:.0%}")
+    ramp_start_s: float = option(1.0, unit="s", help="when the load ramp begins")
+    ramp_end_s: float = option(3.0, unit="s", help="when the load ramp ends")
 
     def __post_init__(self) -> None:
         if not self.ramp_end_s > self.ramp_start_s:
             raise ConfigError(f"the load ramp must end after it starts: ramp_end_s "
                               f"{self.ramp_end_s} s <= ramp_start_s {self.ramp_start_s} s")
+
+    @classmethod
+    def fill_defaults(cls, options: dict, mass_kg: float) -> None:
+        options.setdefault("mass_start_kg", mass_kg)
+        options.setdefault("mass_end_kg", options["mass_start_kg"] * (1 + LOAD_INCREASE))
 
     def mass(self, t: np.ndarray) -> np.ndarray:
         frac = np.clip((t - self.ramp_start_s) / (self.ramp_end_s - self.ramp_start_s), 0, 1)
@@ -74,12 +136,17 @@ class MassRamp:
 
 
 @dataclass(frozen=True)
-class RandomTrack:
+class RandomTrack(Part):
     """Track irregularities: rail velocity as white noise of variance 2π²·A_r·V/Ts."""
 
-    roughness_m: float = 1e-7
-    speed_m_s: float = 15.0
-    seed: int = 0
+    key = "random"
+    roughness_m: float = option(1e-7, unit="m", help="track roughness A_r",
+                                rule="non_negative")
+    speed_m_s: float = option(15.0, unit="m/s", help="vehicle speed", rule="non_negative")
+    seed: int = option(0, unit="", help="seed of the noise", rule="non_negative")
+
+    def rail_sampler(self, step_s: float) -> Callable[[np.ndarray], np.ndarray]:
+        return self.sampler(step_s)
 
     def sampler(self, step_s: float) -> Callable[[np.ndarray], np.ndarray]:
         """Draws for consecutive stretches of the grid: one seeded stream, so that sampling
@@ -93,24 +160,82 @@ class RandomTrack:
 
 
 @dataclass(frozen=True)
-class Scenario:
-    """A named scenario: rail velocity source, optional mass variation, and its start time."""
+class ScenarioKind:
+    """A named scenario: its disturbance parts, in order, and whether the disturbance ends."""
 
     name: str
-    track: Track | None = None
-    random: RandomTrack | None = None
-    load: MassRamp | None = None
-    mass_kg: float = 1000.0  # the constant suspended mass when there is no load ramp
+    parts: tuple[type[Part], ...]
+    help: str
+    settles: bool  # the disturbance ends: settling time and steady state apply
+
+
+# The scenarios, by name; a new one is an entry here (and a Part class if it needs one).
+SCENARIO_KINDS: dict[str, ScenarioKind] = {k.name: k for k in (
+    ScenarioKind("track", (Track,), "gradient entry at speed (Fig. 2)", settles=True),
+    ScenarioKind("load", (Track, MassRamp), "gradient entry and a load ramp (Fig. 5)",
+                 settles=True),
+    ScenarioKind("random", (RandomTrack,), "random track irregularities", settles=False),
+    ScenarioKind("none", (), "no disturbance: the loop at its operating point",
+                 settles=False),
+)}
+SCENARIOS = tuple(SCENARIO_KINDS)
+# every scenario's constant suspended mass (for the load scenario, where its ramp starts)
+MASS_KG_HELP = "constant suspended mass, or where the load ramp starts (default Ms)"
+
+
+def settles(name: str) -> bool:
+    """Whether the scenario's disturbance ends (an unknown name: assume it does)."""
+    kind = SCENARIO_KINDS.get(name)
+    return kind is None or kind.settles
+
+
+def part_classes() -> list[type[Part]]:
+    """Every part class, once each, in the order the scenarios list them."""
+    seen: list[type[Part]] = []
+    for kind in SCENARIO_KINDS.values():
+        seen += [p for p in kind.parts if p not in seen]
+    return seen
+
+
+def option_fields() -> dict[str, tuple]:
+    """Every scenario option but mass_kg: name → (its first field, the scenarios taking it)."""
+    out: dict[str, tuple] = {}
+    for kind in SCENARIO_KINDS.values():
+        for part in kind.parts:
+            for f in fields(part):
+                first, users = out.get(f.name, (f, ()))
+                out[f.name] = (first, users if kind.name in users else (*users, kind.name))
+    return out
+
+
+def option_rule(name: str) -> str:
+    """The rule of a scenario option: "positive", "non_negative" or "" (any finite number)."""
+    if name == "mass_kg":
+        return "positive"
+    found = option_fields().get(name)
+    return found[0].metadata["rule"] if found else ""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A built scenario: its parts (by key, in order) and the constant suspended mass."""
+
+    name: str
+    parts: dict[str, Part] = field(default_factory=dict)
+    mass_kg: float = 1000.0  # the constant suspended mass when no part gives a mass
     options: dict = field(default_factory=dict)
 
     @property
     def start_s(self) -> float:
         """When the disturbance begins (settling time is measured from here)."""
-        return self.track.start_s if self.track else 0.0
+        starts = [s for p in self.parts.values() if (s := p.disturbance_start_s) is not None]
+        return min(starts) if starts else 0.0
 
     def varies_mass(self, plant_nominal_kg: float) -> bool:
-        """Whether the plant needs a mass input: a load ramp, or a mass other than nominal."""
-        return self.load is not None or self.mass_kg != plant_nominal_kg
+        """Whether the plant needs a mass input: a part that gives the mass, or a mass other
+        than nominal."""
+        return (any(p.gives_mass for p in self.parts.values())
+                or self.mass_kg != plant_nominal_kg)
 
     def sample(self, t: np.ndarray, step_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Rail velocity [m/s] and suspended mass [kg] at each time of the grid."""
@@ -119,34 +244,23 @@ class Scenario:
     def sampler(self, step_s: float) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
         """`sample` for consecutive stretches of one grid (the master samples in chunks, so
         that a long run never holds the scenario for every step)."""
-        random = self.random.sampler(step_s) if self.random is not None else None
+        rails = [r for p in self.parts.values() if (r := p.rail_sampler(step_s)) is not None]
+        parts = tuple(self.parts.values())
 
         def sample(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             zt = np.zeros_like(t)
-            if self.track is not None:
-                zt += self.track.rail_velocity(t)
-            if random is not None:
-                zt += random(t)
-            mass = self.load.mass(t) if self.load else np.full_like(t, self.mass_kg)
-            return zt, mass
+            for rail in rails:
+                zt += rail(t)
+            mass = None
+            for part in parts:
+                mass = part.mass(t) if mass is None else mass
+            return zt, np.full_like(t, self.mass_kg) if mass is None else mass
 
         return sample
 
     def describe(self) -> dict:
-        parts = {"name": self.name, "mass_kg": self.mass_kg}
-        for key in ("track", "random", "load"):
-            part = getattr(self, key)
-            if part is not None:
-                parts[key] = asdict(part)
-        return parts
-
-
-SCENARIOS = ("track", "load", "random", "none")
-LOAD_INCREASE = 0.25  # docs/model.md: the load ramp adds 25 % of the nominal mass
-
-
-POSITIVE = ("accel_m_s2", "jerk_m_s3", "mass_start_kg", "mass_end_kg")
-NON_NEGATIVE = ("speed_m_s", "roughness_m", "seed")
+        return {"name": self.name, "mass_kg": self.mass_kg,
+                **{key: asdict(part) for key, part in self.parts.items()}}
 
 
 def _check_options(options: dict) -> None:
@@ -154,9 +268,10 @@ def _check_options(options: dict) -> None:
     for key, value in options.items():
         if not np.isfinite(value):
             raise ConfigError(f"scenario option {key} must be a finite number, got {value}")
-        if key in POSITIVE and not value > 0:
+        rule = option_rule(key)
+        if rule == "positive" and not value > 0:
             raise ConfigError(f"scenario option {key} must be positive, got {value}")
-        if key in NON_NEGATIVE and value < 0:
+        if rule == "non_negative" and value < 0:
             raise ConfigError(f"scenario option {key} must not be negative, got {value}")
 
 
@@ -166,31 +281,23 @@ def make_scenario(name: str, nominal_mass_kg: float, **options: float) -> Scenar
     Every scenario also takes mass_kg: the constant suspended mass (default nominal_mass_kg),
     for the load scenario the mass the ramp starts from.
     """
-    if name not in SCENARIOS:
+    if name not in SCENARIO_KINDS:
         raise ConfigError(f"unknown scenario {name!r}: choose one of {', '.join(SCENARIOS)}")
+    kind = SCENARIO_KINDS[name]
     options = dict(options)
     mass_kg = float(options.pop("mass_kg", nominal_mass_kg))
     if not mass_kg > 0:
         raise ConfigError(f"suspended mass must be positive, got mass_kg = {mass_kg}")
-    parts: dict = {}
-    if name in ("track", "load"):
-        parts["track"] = Track
-    if name == "load":
-        parts["load"] = MassRamp
-    if name == "random":
-        parts["random"] = RandomTrack
-    accepted = {f.name for cls in parts.values() for f in fields(cls)}
+    accepted = {f.name for cls in kind.parts for f in fields(cls)}
     unknown = sorted(set(options) - accepted)
     if unknown:
         raise ConfigError(
             f"scenario {name!r} has no option(s) {', '.join(unknown)}; it takes: "
             f"{', '.join(sorted(accepted)) or 'none'}"
         )
-    if name == "load":
-        options.setdefault("mass_start_kg", mass_kg)
-        options.setdefault("mass_end_kg", options["mass_start_kg"] * (1 + LOAD_INCREASE))
+    for cls in kind.parts:
+        cls.fill_defaults(options, mass_kg)
     _check_options(options)
-    built = {}
-    for key, cls in parts.items():
-        built[key] = cls(**{f.name: options[f.name] for f in fields(cls) if f.name in options})
-    return Scenario(name=name, mass_kg=mass_kg, options=dict(options), **built)
+    built = {cls.key: cls(**{f.name: options[f.name] for f in fields(cls) if f.name in options})
+             for cls in kind.parts}
+    return Scenario(name=name, parts=built, mass_kg=mass_kg, options=dict(options))

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers import design_options
 from cosim.errors import ConfigError
 from cosim.master import MAX_STEPS
 from cosim.sweep.config import SweepConfig, parse_config
@@ -210,9 +211,8 @@ def base_spec(config: SweepConfig) -> dict:
     c, r = config.controller, config.run
     return {
         "interface": r["interface"], "rtol": r["rtol"],
-        "controller": c["name"], "observer_gain": c["observer_gain"],
-        "integral_weight": c["integral_weight"], "voltage_limit": c["voltage_limit"],
-        "redesign": c["redesign"],
+        "controller": c["name"], **{name: c[name] for name in design_options()},
+        "voltage_limit": c["voltage_limit"], "redesign": c["redesign"],
         "scenario": config.scenario["name"],
         "scenario_options": {k: v for k, v in config.scenario.items() if k != "name"},
         "step_s": r["step_s"], "stop_s": r["stop_s"], "start_s": r["start_s"],

@@ -3,7 +3,8 @@
     [run]         plant (FMU path, relative to the config), plant_map, interface, rtol,
                   step_s, stop_s, start_s
     [scenario]    name and any scenario option (speed_m_s, gradient, mass_kg, seed, ...)
-    [controller]  name, observer_gain, integral_weight, voltage_limit, redesign
+    [controller]  name, the design options (controllers.design_options: observer_gain,
+                  integral_weight, ...), voltage_limit, redesign
     [plant]       FMU start values for every run (Table I names: Ms, Go, Rc, Lc, Io, ...)
     [factors]     "<section>.<key>" = [values]                  (full grid)
                   "<section>.<key>" = {distribution = "uniform", low = a, high = b}
@@ -24,6 +25,7 @@ import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
+from controllers import CONTROLLERS, design_options
 from cosim.errors import ConfigError
 from cosim.options import PLANT_PARAMETER, RULES, BadValue, Rule, scenario_rule
 from cosim.scenarios import SCENARIOS, make_scenario
@@ -36,8 +38,10 @@ RUN_KEYS: dict[str, tuple[type, object]] = {
     "rtol": (float, 1e-10), "step_s": (float, 1e-3), "stop_s": (float, 5.0),
     "start_s": (float, 0.0),
 }
+# the controllers' design options (controllers.design) with their own defaults
 CONTROLLER_KEYS: dict[str, tuple[type, object]] = {
-    "name": (str, "dobc"), "observer_gain": (float, 15.0), "integral_weight": (float, None),
+    "name": (str, CONTROLLERS[0]),
+    **{name: (f.metadata["kind"], f.default) for name, (f, _) in design_options().items()},
     "voltage_limit": (bool, False), "redesign": (bool, False),
 }
 # run keys that may be factors (the FMU itself is the same for every run of a sweep)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from cosim.metrics import METRICS
+from cosim.metrics import METRICS, REGISTRY
 from cosim.plots import plt, save
 
 MARKERS = ("o", "s", "^", "D", "v", "P")
@@ -23,15 +23,6 @@ MARKERS = ("o", "s", "^", "D", "v", "P")
 COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:olive")
 DODGE = 0.3  # the groups' spread, as a share of the smallest step between factor values
 
-# metric, axis label, scale to the plotted unit
-LABELS = {
-    "peak_gap_dev_m": ("peak air-gap deviation [mm]", 1e3),
-    "peak_u_coil_V": ("peak coil voltage deviation [V]", 1.0),
-    "settling_time_s": ("settling time [s]", 1.0),
-    "steady_state_error_m": ("steady-state gap error [mm]", 1e3),
-    "rms_gap_dev_m": ("RMS gap deviation [mm]", 1e3),
-    "rms_accel_m_s2": ("RMS vertical acceleration [m/s²]", 1.0),
-}
 
 
 def _positions(values: list) -> tuple[np.ndarray, list | None]:
@@ -66,7 +57,7 @@ def metric_figures(table: pa.Table, factors: list[str], out_dir: Path, by: str |
     failed = np.array([s != "completed" for s in columns["status"]])
     paths = []
     for metric in metrics or METRICS:
-        label, scale = LABELS[metric]
+        label, scale = REGISTRY[metric].axis_label, REGISTRY[metric].scale
         y = np.array(columns[metric], dtype=float) * scale
         fig, axes = plt.subplots(1, len(factors), figsize=(4.2 * len(factors), 3.4),
                                  squeeze=False, sharey=True)

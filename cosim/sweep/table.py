@@ -12,8 +12,9 @@ other ids: it is another plant binary, and the id says so.
 | <section>.<key>          | each factor's value (e.g. `scenario.mass_kg`, `plant.Rc`)  |
 | peak_gap_dev_m, ...      | every metric of summary.json (SI units, see cosim.metrics) |
 | actuator_limited_steps   | steps at the voltage limit                                 |
-| pass.<limit>             | each Table II check (false for a run that did not finish)  |
-| table_ii_pass            | all four Table II checks pass                              |
+| pass.<limit>             | each Table II check (false for a run that did not finish,  |
+|                          | empty where it does not apply to the scenario: n/a)        |
+| table_ii_pass            | every Table II check that applies passes                   |
 | status, error            | "completed" or "error", and why it failed                  |
 """
 
@@ -30,9 +31,8 @@ import pyarrow.parquet as pq
 
 from cosim.errors import CosimError
 from cosim.master import COLUMNS
-from cosim.metrics import METRICS
+from cosim.metrics import CHECKS, METRICS
 
-CHECKS = ("peak_gap_dev_m", "peak_u_coil_V", "settling_time_s", "steady_state_error_m")
 _ARROW = {str: pa.string(), bool: pa.bool_(), int: pa.int64(), float: pa.float64()}
 # what a worker puts in a row, with its type: a journaled row must have all of them; all but
 # the run's own time (wall_s, which differs from one run of a sweep to the next) are columns
@@ -51,6 +51,8 @@ def result_problem(row: dict) -> str | None:
     type), or None when it can."""
     for name, kind in RESULTS.items():
         value = row.get(name)
+        if value is None and name.startswith("pass.") and name in row:  # n/a
+            continue
         if kind is float:
             ok = isinstance(value, int | float) and not isinstance(value, bool)
         else:

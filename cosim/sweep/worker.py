@@ -28,9 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from cosim.errors import CosimError
-from cosim.metrics import METRICS
+from cosim.metrics import CHECKS, METRICS
 from cosim.plant.roles import OperatingPoint
-from cosim.sweep.table import CHECKS
 from fmu.parameters import PAPER
 
 _local = threading.local()  # Dask runs tasks in threads: an FMU instance is never shared
@@ -109,7 +108,7 @@ def _close_all(plants: dict) -> None:
 def run_case(fmu: Path, spec: dict, plant_map: Path | None = None,
              with_series: bool = False) -> tuple[dict, np.ndarray | None]:
     """One run on this worker's plant: (row of metrics and outcome, time series or None)."""
-    from controllers import paper_model
+    from controllers import design_options, paper_model
     from cosim.run import run_on
 
     started = time.perf_counter()
@@ -123,8 +122,8 @@ def run_case(fmu: Path, spec: dict, plant_map: Path | None = None,
         result = run_on(
             plant, controller=spec["controller"], scenario=spec["scenario"],
             step_s=spec["step_s"], stop_s=spec["stop_s"], start_s=spec["start_s"],
-            voltage_limit=spec["voltage_limit"], observer_gain=spec["observer_gain"],
-            integral_weight=spec["integral_weight"], scenario_options=spec["scenario_options"],
+            voltage_limit=spec["voltage_limit"], scenario_options=spec["scenario_options"],
+            **{name: spec[name] for name in design_options()},
             plant_parameters=spec["plant_parameters"],
             model=model, design_parameters=design,
             # the controller regulates about the operating point it was designed for
@@ -133,10 +132,9 @@ def run_case(fmu: Path, spec: dict, plant_map: Path | None = None,
         )
         row |= {key: result.metrics[key] for key in METRICS}
         row["actuator_limited_steps"] = result.trajectory.limited_steps
-        ok = result.ok
         for key in CHECKS:
-            # A run that did not finish has not shown it meets a limit.
-            row[f"pass.{key}"] = ok and result.table_ii[key]["pass"]
+            # run_on fails every check a run that did not finish has not shown; None is n/a
+            row[f"pass.{key}"] = result.table_ii[key]["pass"]
         row["status"], row["error"] = result.status, result.message
         if with_series:
             series = result.trajectory.data
@@ -144,7 +142,7 @@ def run_case(fmu: Path, spec: dict, plant_map: Path | None = None,
         row |= {f"pass.{key}": False for key in CHECKS}
         label = "" if isinstance(e, CosimError) else f"internal error {type(e).__name__}: "
         row["status"], row["error"] = "error", f"{label}{e}"
-    row["table_ii_pass"] = all(row[f"pass.{key}"] for key in CHECKS)
+    row["table_ii_pass"] = all(row[f"pass.{key}"] is not False for key in CHECKS)
     row["wall_s"] = time.perf_counter() - started
     return row, series
 

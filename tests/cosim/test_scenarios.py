@@ -13,7 +13,7 @@ def test_track_profile_meets_its_limits_and_reaches_the_gradient_velocity_at_two
     sc = make_scenario("track", 1000.0)
     t = np.arange(0, 5 + H / 2, H)
     v, _ = sc.sample(t, H)
-    assert sc.track.duration_s == pytest.approx(2.0, abs=1e-12)
+    assert sc.parts["track"].duration_s == pytest.approx(2.0, abs=1e-12)
     assert v[np.searchsorted(t, 2.0)] == pytest.approx(0.75, abs=1e-12)
     assert v[-1] == pytest.approx(0.75, abs=1e-12)  # the gradient does not end
     accel = np.diff(v) / H
@@ -96,4 +96,4 @@ def test_a_level_track_or_standing_vehicle_is_no_disturbance_without_warnings(op
         warnings.simplefilter("error")  # 0/0 in the profile would warn
         sc = make_scenario("track", 1000.0, **options)
         v, _ = sc.sample(np.arange(0, 3, 1e-3), 1e-3)
-    assert np.all(v == 0.0) and sc.track.duration_s == 0.0
+    assert np.all(v == 0.0) and sc.parts["track"].duration_s == 0.0
