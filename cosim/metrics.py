@@ -224,7 +224,8 @@ def table_ii_checks(metrics: dict[str, float], limits: dict[str, float],
             check["pass"] = None
             check["note"] = (f"does not apply to the {scenario} scenario, which has no end "
                              "to settle after")
-        elif key == "settling_time_s" and check["pass"] and not settled(metrics):
+        elif (key == "settling_time_s" and not np.isnan(metrics[key])
+              and not settled(metrics)):  # its time is only where the run stopped
             check["pass"] = False
             check["note"] = NOT_SETTLED
         checks[key] = check

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers import CONTROLLER_KINDS
-from cosim.metrics import CHECKS, REGISTRY
+from cosim.metrics import CHECKS, NOT_SETTLED, REGISTRY
 from cosim.output import prepare_dir, write_run
 from cosim.plots import plt, save
 from cosim.run import RunResult, run
@@ -153,7 +153,10 @@ def _comparison_table(results) -> str:
         for sc in cols:
             check = results[sc].table_ii[key]
             mark = "n/a" if check["pass"] is None else "✓" if check["pass"] else "✗"
-            row.append(f"{_fmt(key, check['value'])} {mark}")
+            # a settling time that is only the stop time is no settling time (cosim.metrics)
+            value = ("not settled" if check.get("note") == NOT_SETTLED
+                     else _fmt(key, check["value"]))
+            row.append(f"{value} {mark}")
         lines.append("| " + " | ".join(row) + " |")
     dobc = results[("track", "dobc")].metrics
     agree = [f"- {PAPER_REPORTS[k][0]}: measured {_fmt(k, dobc[k])} — "

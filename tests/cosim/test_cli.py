@@ -14,8 +14,8 @@ def cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
 @pytest.mark.parametrize(
     "args,expected",
     [
-        (["run", "--controller", "pid"], "invalid choice: 'pid'"),
-        (["run", "--scenario", "hill"], "invalid choice: 'hill'"),
+        (["run", "--controller", "no-such-controller"], "invalid choice: 'no-such-controller'"),
+        (["run", "--scenario", "no-such-scenario"], "invalid choice: 'no-such-scenario'"),
         (["run", "--step", "0"], "must be positive"),
         (["run", "--step", "-0.001"], "must be positive"),
         (["run", "--step", "fast"], "is not a number"),

@@ -69,7 +69,8 @@ def test_nested_tables_address_factors_like_quoted_keys():
          "give [sampling] count"),
         ("[factors]\n\"scenario.seed\" = {distribution = \"uniform\", low = 0, high = 9}\n"
          "[sampling]\ncount = 3", "cannot be sampled"),
-        ("[factors]\n\"controller.name\" = [\"pid\"]", "unknown value 'pid'"),
+        ("[factors]\n\"controller.name\" = [\"no-such-controller\"]",
+         "unknown value 'no-such-controller'"),
         ("[factors]\n\"scenario.speed\" = [10.0]", "has no option(s) speed"),
         ("[factors]\n\"scenario.mass_kg\" = [1000.0, 1000.0]", "lists a value twice"),
         ("[factors]\n\"scenario.mass_kg\" = [\"heavy\"]", "must be a float"),
