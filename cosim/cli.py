@@ -11,7 +11,7 @@ from controllers import CONTROLLER_KINDS, CONTROLLERS, design_options
 from cosim.arguments import number
 from cosim.errors import ConfigError, CosimError, OutputError
 from cosim.metrics import NOT_SETTLED, REGISTRY, applies, verdict
-from cosim.options import apply, check, scenario_rule
+from cosim.options import DEFAULTS, apply, check, scenario_rule
 from cosim.plant import INTERFACES
 from cosim.plant.model_exchange import EVENT_TOL_S, INTEGRATORS
 from cosim.regress import cli as regress_cli
@@ -119,25 +119,25 @@ def build_parser() -> argparse.ArgumentParser:
                      "(default: none, the project's own names)")
     run.add_argument("--interface", choices=INTERFACES,
                      help="Co-Simulation or Model Exchange (default: the map's, else cs)")
-    run.add_argument("--controller", choices=CONTROLLERS, default=CONTROLLERS[0],
+    run.add_argument("--controller", choices=CONTROLLERS, default=DEFAULTS["controller"],
                      help=_help("; ".join(f"{k.name}: {k.help}" for k in
                                           CONTROLLER_KINDS.values())
-                                + f" (default {CONTROLLERS[0]})"))
-    run.add_argument("--scenario", choices=SCENARIOS, default=SCENARIOS[0],
+                                + f" (default {DEFAULTS['controller']})"))
+    run.add_argument("--scenario", choices=SCENARIOS, default=DEFAULTS["scenario"],
                      help=_help("disturbance scenario, docs/model.md: " + "; ".join(
                          f"{k.name}: {k.help}" for k in SCENARIO_KINDS.values())
-                         + f" (default {SCENARIOS[0]})"))
-    run.add_argument("--step", type=number(float), default=1e-3, metavar="S",
-                     help="communication step [s] (default 0.001)")
-    run.add_argument("--start", type=number(float), default=0.0, metavar="T",
-                     help="start time [s] (default 0)")
-    run.add_argument("--stop", type=number(float), default=5.0, metavar="T",
-                     help="stop time [s] (default 5)")
-    run.add_argument("--rtol", type=number(float), default=1e-10,
-                     help="relative tolerance of the ME solver (default 1e-10)")
+                         + f" (default {DEFAULTS['scenario']})"))
+    run.add_argument("--step", type=number(float), default=DEFAULTS["step_s"], metavar="S",
+                     help=f"communication step [s] (default {DEFAULTS['step_s']:g})")
+    run.add_argument("--start", type=number(float), default=DEFAULTS["start_s"], metavar="T",
+                     help=f"start time [s] (default {DEFAULTS['start_s']:g})")
+    run.add_argument("--stop", type=number(float), default=DEFAULTS["stop_s"], metavar="T",
+                     help=f"stop time [s] (default {DEFAULTS['stop_s']:g})")
+    run.add_argument("--rtol", type=number(float), default=DEFAULTS["rtol"],
+                     help=f"relative tolerance of the ME solver (default {DEFAULTS['rtol']:g})")
     run.add_argument("--event-tol", type=number(float), default=EVENT_TOL_S, metavar="S",
                      help=f"ME: state events located to this [s] (default {EVENT_TOL_S:g})")
-    run.add_argument("--integrator", choices=INTEGRATORS, default="dopri5",
+    run.add_argument("--integrator", choices=INTEGRATORS, default=DEFAULTS["integrator"],
                      help="ME: Dormand-Prince 5(4) (default) or CVode BDF, for a stiff plant")
     run.add_argument("--voltage-limit", action="store_true",
                      help="clip |V_coil - Vo| to Table II's 3·Io·Rc (default: no limit)")
@@ -145,7 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
                      "(default results/run-<scenario>-<controller>/)")
     run.add_argument("--no-plot", action="store_true",
                      help="skip the PNG figures (default: write them)")
-    run.add_argument("--record-every", type=number(int), default=1, metavar="N",
+    run.add_argument("--record-every", type=number(int), default=DEFAULTS["record_every"],
+                     metavar="N",
                      help="record every N-th communication point in result.csv (default 1: "
                      "all); the metrics always use every step")
     run.add_argument("--isolate", action="store_true", default=None,
@@ -159,8 +160,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("reproduce", help="the paper's figures 2-5 and a comparison table")
     rep.add_argument("--out", type=Path, default=Path("results"),
                      help="output folder (default results/)")
-    rep.add_argument("--interface", choices=INTERFACES, default="cs",
-                     help="Co-Simulation or Model Exchange (default cs)")
+    rep.add_argument("--interface", choices=INTERFACES, default=DEFAULTS["interface"],
+                     help=f"Co-Simulation or Model Exchange (default {DEFAULTS['interface']})")
 
     chk = sub.add_parser("check-plant", help="check a plant map or FMU against the roles")
     chk.add_argument("target", type=Path, help="MAP.toml or FMU")

@@ -106,6 +106,15 @@ RULES: dict[str, Rule] = {
 # each controller's design options, by the rule their field gives (controllers.design)
 RULES |= {name: Rule(f.metadata["kind"], **f.metadata["rule"])
           for name, (f, _) in design_options().items()}
+# The default of each option that has one, written only here: the command line, the sweep
+# config and the Python API (`cosim.run.run`, `run_on`, `open_plant`) take theirs from it.
+# (The design options' defaults are their fields', controllers.design; the scenario options'
+# their parts', cosim.scenarios.)
+DEFAULTS: dict[str, object] = {
+    "controller": CONTROLLERS[0], "scenario": SCENARIOS[0], "interface": INTERFACES[0],
+    "step_s": 1e-3, "start_s": 0.0, "stop_s": 5.0, "rtol": 1e-10, "integrator": INTEGRATORS[0],
+    "voltage_limit": False, "record_every": 1,
+}
 PLANT_PARAMETER = Rule(float)  # an FMU start value: any finite number, its sign is the FMU's
 
 

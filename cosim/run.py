@@ -26,7 +26,7 @@ from controllers import (
 from cosim.errors import ConfigError
 from cosim.master import Trajectory, grid_size, simulate
 from cosim.metrics import CHECKS, table_ii_checks, table_ii_limits
-from cosim.options import check_options
+from cosim.options import DEFAULTS, check_options
 from cosim.plant import FmuPlant
 from cosim.plant.map import PlantMap, load_plant_map
 from cosim.plant.model_exchange import EVENT_TOL_S
@@ -129,10 +129,11 @@ def _checked_design(name: str, model: LinearModel, step_s: float,
 
 
 def open_plant(
-    plant: str | Path | None = None, interface: str = "cs", rtol: float = 1e-10,
+    plant: str | Path | None = None, interface: str = DEFAULTS["interface"],
+    rtol: float = DEFAULTS["rtol"],
     plant_interface: PlantInterface | None = None, instance_name: str = "plant",
     isolate: bool = False, timeout_s: float | None = None, event_tol_s: float = EVENT_TOL_S,
-    integrator: str = "dopri5",
+    integrator: str = DEFAULTS["integrator"],
 ) -> FmuPlant:
     """The plant FMU (default: the project's own, FMI 2), ready for `run_on`.
 
@@ -142,8 +143,8 @@ def open_plant(
     o = check_options({"plant": plant, "interface": interface, "rtol": rtol, "isolate": isolate,
                        "timeout_s": timeout_s, "event_tol_s": event_tol_s,
                        "integrator": integrator})
-    plant, interface, rtol, timeout_s = o["plant"], o["interface"] or "cs", o["rtol"], o[
-        "timeout_s"]
+    plant, interface, rtol, timeout_s = (o["plant"], o["interface"] or DEFAULTS["interface"],
+                                         o["rtol"], o["timeout_s"])
     if not isinstance(plant_interface, PlantInterface) and plant_interface is not None:
         raise ConfigError(f"plant_interface must be a PlantInterface, got {plant_interface!r}")
     if plant is None:
@@ -163,17 +164,17 @@ def open_plant(
 
 def run_on(
     plant: FmuPlant,
-    controller: str = "dobc",
-    scenario: str = "track",
-    step_s: float = 1e-3,
-    stop_s: float = 5.0,
-    start_s: float = 0.0,
-    voltage_limit: bool = False,
+    controller: str = DEFAULTS["controller"],
+    scenario: str = DEFAULTS["scenario"],
+    step_s: float = DEFAULTS["step_s"],
+    stop_s: float = DEFAULTS["stop_s"],
+    start_s: float = DEFAULTS["start_s"],
+    voltage_limit: bool = DEFAULTS["voltage_limit"],
     scenario_options: dict | None = None,
     plant_parameters: dict[str, float] | None = None,
     model: LinearModel | None = None,
     design_parameters: PlantParameters = PAPER,
-    record_every: int = 1,
+    record_every: int = DEFAULTS["record_every"],
     operating_point: OperatingPoint | None = None,
     progress: Callable[[int], None] | None = None,
     **design: float | None,
@@ -289,14 +290,14 @@ def mapped_plant(plant_map: str | Path, plant: str | Path | None = None,
 def run(
     plant: str | Path | None = None,
     interface: str | None = None,
-    rtol: float = 1e-10,
+    rtol: float = DEFAULTS["rtol"],
     out_dir: str | Path | None = None,
     plot: bool = True,
     plant_map: str | Path | None = None,
     isolate: bool | None = None,
     timeout_s: float | None = None,
     event_tol_s: float = EVENT_TOL_S,
-    integrator: str = "dopri5",
+    integrator: str = DEFAULTS["integrator"],
     **options,
 ) -> RunResult:
     """Run one closed-loop co-simulation and, with out_dir, write its files there.
@@ -333,7 +334,8 @@ def run(
                             timeout_s=timeout_s if timeout_s is not None else pm.timeout_s,
                             event_tol_s=event_tol_s, integrator=integrator)
     else:
-        opened = open_plant(plant, interface or "cs", rtol, isolate=bool(isolate),
+        opened = open_plant(plant, interface or DEFAULTS["interface"], rtol,
+                            isolate=bool(isolate),
                             timeout_s=timeout_s, event_tol_s=event_tol_s,
                             integrator=integrator)
     with opened as p:

@@ -120,6 +120,9 @@ class ClosedLoopCase(_Case):
     (`plant_map_file`), which also gives the linear model the controller is designed from.
     """
 
+    # the defaults the stored references were made with (tests/reference/suite.toml says
+    # them): they do not follow cosim.options.DEFAULTS, so that a changed run default never
+    # silently changes what a reference checks
     name: str
     controller: str
     scenario: str

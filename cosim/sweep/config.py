@@ -25,24 +25,24 @@ import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from controllers import CONTROLLERS, design_options
+from controllers import design_options
 from cosim.errors import ConfigError
-from cosim.options import PLANT_PARAMETER, RULES, BadValue, Rule, scenario_rule
+from cosim.options import DEFAULTS, PLANT_PARAMETER, RULES, BadValue, Rule, scenario_rule
 from cosim.scenarios import SCENARIOS, make_scenario
 from fmu.parameters import PAPER, PlantParameters
 
 PLANT_PARAMETERS = tuple(f.name for f in fields(PlantParameters))
 # run / controller keys with their type and default; None means "the run's own default"
 RUN_KEYS: dict[str, tuple[type, object]] = {
-    "plant": (str, None), "plant_map": (str, None), "interface": (str, "cs"),
-    "rtol": (float, 1e-10), "step_s": (float, 1e-3), "stop_s": (float, 5.0),
-    "start_s": (float, 0.0),
+    "plant": (str, None), "plant_map": (str, None),
+    **{key: (type(DEFAULTS[key]), DEFAULTS[key])
+       for key in ("interface", "rtol", "step_s", "stop_s", "start_s")},
 }
 # the controllers' design options (controllers.design) with their own defaults
 CONTROLLER_KEYS: dict[str, tuple[type, object]] = {
-    "name": (str, CONTROLLERS[0]),
+    "name": (str, DEFAULTS["controller"]),
     **{name: (f.metadata["kind"], f.default) for name, (f, _) in design_options().items()},
-    "voltage_limit": (bool, False), "redesign": (bool, False),
+    "voltage_limit": (bool, DEFAULTS["voltage_limit"]), "redesign": (bool, False),
 }
 # run keys that may be factors (the FMU itself is the same for every run of a sweep)
 RUN_FACTORS = ("interface", "rtol", "step_s", "stop_s", "start_s")
@@ -187,7 +187,7 @@ class _Parser:
             run["plant_map"] = str(self.base_dir / run["plant_map"])
         controller = self.typed("controller", self.section("controller"), CONTROLLER_KEYS)
         scenario = dict(self.section("scenario"))
-        scenario.setdefault("name", "track")
+        scenario.setdefault("name", DEFAULTS["scenario"])
         for key, value in scenario.items():
             self.value(f"scenario.{key}", value,
                        str if key == "name" else int if key == "seed" else float)
