@@ -7,6 +7,7 @@ import pyarrow.csv
 import pyarrow.parquet as pq
 import pytest
 
+from cosim.metrics import METRICS
 from cosim.run import open_plant, run_on
 from cosim.sweep import run_sweep
 from cosim.sweep.cli import add_parser, command
@@ -65,7 +66,8 @@ def test_parquet_csv_series_and_figures_are_written(swept):
     assert max(abs(v) for v in series.column("gap_dev").to_pylist()) == first["peak_gap_dev_m"]
     figures = sorted(p.name for p in (out / "figures").iterdir())
     assert "passfail-scenario.mass_kg-plant.Rc.png" not in figures  # Rc is sampled, no grid
-    assert len(figures) == 6  # one per metric; the map needs two grid factors besides `by`
+    # one per metric; the map needs two grid factors besides `by`
+    assert figures == sorted(f"metric-{m}.png" for m in METRICS)
     assert all((out / "figures" / f).stat().st_size > 10_000 for f in figures)
 
 
