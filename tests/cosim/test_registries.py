@@ -52,7 +52,7 @@ def test_sweep_controller_keys_are_the_design_options_with_their_defaults():
     config = parse_config({"controller": {"observer_gain": 20.0}})
     assert config.controller["observer_gain"] == 20.0
     with pytest.raises(ConfigError, match="unknown key; \\[controller\\] takes name, "
-                       "observer_gain, integral_weight"):
+                       + ", ".join(design_options())):
         parse_config({"controller": {"no_such_option": 1.0}})
 
 
@@ -65,7 +65,7 @@ def test_a_design_option_reaches_the_design_and_an_unknown_one_is_named(fmus):
         with pytest.raises(ConfigError, match="no option 'no_such_option'"):
             run_on(plant, stop_s=0.01, no_such_option=1.0)
         with pytest.raises(ConfigError, match="unknown value 'no-such-controller': choose one "
-                           "of dobc, lqr, lqri"):
+                           f"of {', '.join(CONTROLLER_KINDS)}$"):
             run_on(plant, controller="no-such-controller", stop_s=0.01)
 
 

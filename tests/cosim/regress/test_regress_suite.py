@@ -11,6 +11,7 @@ import fmpy
 import numpy as np
 import pytest
 
+from controllers import CONTROLLERS
 from cosim.errors import ConfigError
 from cosim.regress.cases import ClosedLoopCase, FmuCase
 from cosim.regress.runner import check_case, update_case
@@ -175,7 +176,8 @@ LOOP = '[case.a]\nkind = "closed-loop"\ncontroller = "dobc"\nscenario = "track"\
     ('[case.a]\nkind = "fmus"\n', 2, "kind must be one of closed-loop, fmu, got 'fmus'"),
     (LOOP + "controler = 'lqr'\n", 5, "unknown key 'controler' for a closed-loop case"),
     ('[case.a]\nkind = "closed-loop"\nscenario = "track"\n', 1, "case 'a' needs controller"),
-    (LOOP.replace('"dobc"', '"pid"'), 3, "controller must be one of dobc, lqr, lqri"),
+    (LOOP.replace('"dobc"', '"no-such-controller"'), 3,
+     f"controller must be one of {', '.join(CONTROLLERS)}, got 'no-such-controller'"),
     (LOOP + "step_s = -1\n", 5, "step_s must be a positive number, got -1"),
     (LOOP + 'stop_s = "soon"\n', 5, "stop_s must be a positive number, got 'soon'"),
     (LOOP + "stop_s = 1.0\nstep_s = 0.3\n", 6, "stop_s − start_s = 1 s is not a whole number "
