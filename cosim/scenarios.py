@@ -198,12 +198,18 @@ def part_classes() -> list[type[Part]]:
 
 
 def option_fields() -> dict[str, tuple]:
-    """Every scenario option but mass_kg: name → (its first field, the scenarios taking it)."""
+    """Every scenario option but mass_kg: name → (its first field, the scenarios taking it).
+
+    Parts that share an option name share its meaning: one default, unit, help and rule."""
     out: dict[str, tuple] = {}
     for kind in SCENARIO_KINDS.values():
         for part in kind.parts:
             for f in fields(part):
                 first, users = out.get(f.name, (f, ()))
+                if (first.default, first.metadata) != (f.default, f.metadata):
+                    raise TypeError(f"scenario option {f.name} of {part.__name__} differs from "
+                                    f"the one of scenario {users[0]}: give it the same "
+                                    "default, unit, help and rule")
                 out[f.name] = (first, users if kind.name in users else (*users, kind.name))
     return out
 

@@ -16,6 +16,7 @@ from cosim.errors import ConfigError
 from cosim.regress.cases import ClosedLoopCase, FmuCase
 from cosim.regress.runner import check_case, update_case
 from cosim.regress.suite import load_suite
+from cosim.scenarios import SCENARIOS
 from tests.crosscheck.fetch import HERE as CROSSCHECK_DIR
 
 WORKTREE = Path(__file__).resolve().parents[3]
@@ -256,11 +257,13 @@ def test_an_fmu_without_the_interface_asked_names_the_line(tmp_path, third_party
 
 def test_a_broken_suite_is_one_line_from_the_cli(tmp_path):
     path = tmp_path / "suite.toml"
-    path.write_text(LOOP + LOOP.replace("[case.a]", "[case.b]").replace("track", "tracks"))
+    path.write_text(LOOP + LOOP.replace("[case.a]", "[case.b]").replace(
+        "track", "no-such-scenario"))
     p = regress_cli("--suite", str(path))
     assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
     (line,) = p.stderr.strip().splitlines()
-    assert f"{path}, line 8: scenario must be one of track, load, random, none" in line
+    assert (f"{path}, line 8: scenario must be one of {', '.join(SCENARIOS)}, got "
+            "'no-such-scenario'") in line
     with pytest.raises(ConfigError, match=r"suite file .*none\.toml does not exist"):
         regress("--suite", str(tmp_path / "none.toml"))
     with pytest.raises(SystemExit):  # argparse: --suite and --crosscheck exclude each other
