@@ -58,17 +58,25 @@ def _add_scenario_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mass-kg", dest="sc_mass_kg", type=number(float), metavar="X",
                         help=MASS_KG_HELP)
     groups: dict[tuple[str, ...], argparse._ArgumentGroup] = {}
-    for name, (f, users) in option_fields().items():
+    for name, found in option_fields().items():
+        users = tuple(dict.fromkeys(scenario for scenario, _ in found))
         if users not in groups:
             groups[users] = parser.add_argument_group(
                 f"scenario options ({' / '.join(users)})")
-        unit = f" [{f.metadata['unit']}]" if f.metadata["unit"] else ""
-        default = (f"default: {f.metadata['default_text']}" if f.default is MISSING
-                   else f"default {f.default}")
+        # one text per distinct help and default, naming its scenarios where they differ
+        texts: dict[str, list[str]] = {}
+        for scenario, f in found:
+            default = (f"default: {f.metadata['default_text']}" if f.default is MISSING
+                       else f"default {f.default}")
+            texts.setdefault(f"{f.metadata['help']} ({default}", []).append(scenario)
+        f = found[0][1]
+        unit = f"[{f.metadata['unit']}] " if f.metadata["unit"] else ""
+        text = "; ".join(t + (f", {'/'.join(dict.fromkeys(s))})" if len(texts) > 1 else ")")
+                         for t, s in texts.items())
         groups[users].add_argument(
             _flag(name), dest=f"sc_{name}", metavar="X",
             type=number(int if f.type in (int, "int") else float),
-            help=_help(f"{f.metadata['help']}{unit} ({default})"))
+            help=_help(f"{unit}{text}"))
 
 
 def _add_design_options(parser: argparse.ArgumentParser) -> None:

@@ -121,7 +121,7 @@ PLANT_PARAMETER = Rule(float)  # an FMU start value: any finite number, its sign
 def scenario_rule(name: str) -> Rule:
     """The rule of one scenario option (each part's field says which must be positive)."""
     found = option_fields().get(name)
-    kind = int if found is not None and found[0].type in (int, "int") else float
+    kind = int if found is not None and found[0][1].type in (int, "int") else float
     rule = option_rule(name)
     if rule == "positive":
         return Rule(kind, positive=True)

@@ -15,7 +15,7 @@ mass (`mass`), or both.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import MISSING, asdict, dataclass, field, fields
+from dataclasses import MISSING, Field, asdict, dataclass, field, fields
 
 import numpy as np
 
@@ -197,21 +197,26 @@ def part_classes() -> list[type[Part]]:
     return seen
 
 
-def option_fields() -> dict[str, tuple]:
-    """Every scenario option but mass_kg: name → (its first field, the scenarios taking it).
+def option_fields() -> dict[str, list[tuple[str, Field]]]:
+    """Every scenario option but mass_kg: name → [(scenario, its field there), ...].
 
-    Parts that share an option name share its meaning: one default, unit, help and rule."""
-    out: dict[str, tuple] = {}
+    Parts that share an option name (one flag, one sweep key) share its type, unit and rule;
+    each may have its own default and help."""
+    out: dict[str, list[tuple[str, Field]]] = {}
     for kind in SCENARIO_KINDS.values():
         for part in kind.parts:
             for f in fields(part):
-                first, users = out.get(f.name, (f, ()))
-                if (first.default, first.metadata) != (f.default, f.metadata):
+                found = out.setdefault(f.name, [])
+                if found and _kind_of(found[0][1]) != _kind_of(f):
                     raise TypeError(f"scenario option {f.name} of {part.__name__} differs from "
-                                    f"the one of scenario {users[0]}: give it the same "
-                                    "default, unit, help and rule")
-                out[f.name] = (first, users if kind.name in users else (*users, kind.name))
+                                    f"the one of scenario {found[0][0]} in its type, unit or "
+                                    "rule: give it the same, or another name")
+                found.append((kind.name, f))
     return out
+
+
+def _kind_of(f: Field) -> tuple:
+    return (str(f.type), f.metadata["unit"], f.metadata["rule"])
 
 
 def option_rule(name: str) -> str:
@@ -219,7 +224,7 @@ def option_rule(name: str) -> str:
     if name == "mass_kg":
         return "positive"
     found = option_fields().get(name)
-    return found[0].metadata["rule"] if found else ""
+    return found[0][1].metadata["rule"] if found else ""
 
 
 @dataclass(frozen=True)
