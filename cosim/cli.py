@@ -128,8 +128,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--interface", choices=INTERFACES,
                      help="Co-Simulation or Model Exchange (default: the map's, else cs)")
     run.add_argument("--controller", choices=CONTROLLERS, default=DEFAULTS["controller"],
-                     help=_help("; ".join(f"{k.name}: {k.help}" for k in
-                                          CONTROLLER_KINDS.values())
+                     help=_help("; ".join(
+                         f"{k.name}: {k.help}" + (" (with a disturbance observer)"
+                                                  if k.has_observer else "")
+                         for k in CONTROLLER_KINDS.values())
                                 + f" (default {DEFAULTS['controller']})"))
     run.add_argument("--scenario", choices=SCENARIOS, default=DEFAULTS["scenario"],
                      help=_help("disturbance scenario, docs/model.md: " + "; ".join(

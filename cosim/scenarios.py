@@ -189,14 +189,6 @@ def settles(name: str) -> bool:
     return kind is None or kind.settles
 
 
-def part_classes() -> list[type[Part]]:
-    """Every part class, once each, in the order the scenarios list them."""
-    seen: list[type[Part]] = []
-    for kind in SCENARIO_KINDS.values():
-        seen += [p for p in kind.parts if p not in seen]
-    return seen
-
-
 def option_fields() -> dict[str, list[tuple[str, Field]]]:
     """Every scenario option but mass_kg: name → [(scenario, its field there), ...].
 
