@@ -168,3 +168,30 @@ def test_a_changed_design_option_changes_the_id():
     base = expand(parse_config({}))[0]
     other = expand(parse_config({"controller": {"observer_gain": 16.0}}))[0]
     assert base.run_id != other.run_id and np.isfinite(other.spec["observer_gain"])
+
+
+# What an unset key means under the id recipe 2 (cosim.sweep.cases hashes only the values that
+# differ from these): an id stays when a default does, so a changed default would resume a row
+# run with the old one. Adding an option is fine; changing one of these needs a new RECIPE.
+RECIPE_2_MEANS = {
+    "design": {"observer_gain": 15.0, "integral_weight": None},
+    "scenario": {("track", "speed_m_s"): 15.0, ("track", "gradient"): 0.05,
+                 ("track", "accel_m_s2"): 0.5, ("track", "jerk_m_s3"): 1.0,
+                 ("track", "start_s"): 0.0, ("load", "ramp_start_s"): 1.0,
+                 ("load", "ramp_end_s"): 3.0, ("random", "roughness_m"): 1e-7,
+                 ("random", "speed_m_s"): 15.0, ("random", "seed"): 0},
+    "load_increase": 0.25,
+}
+
+
+def test_no_default_an_id_leaves_out_has_changed():
+    from cosim.scenarios import LOAD_INCREASE
+    from cosim.sweep import cases
+
+    assert cases.RECIPE == 2
+    assert {k: v for k, v in design_defaults().items()
+            if k in RECIPE_2_MEANS["design"]} == RECIPE_2_MEANS["design"]
+    now = {(scenario, name): f.default for name, found in option_fields().items()
+           for scenario, f in found}
+    assert {k: now.get(k) for k in RECIPE_2_MEANS["scenario"]} == RECIPE_2_MEANS["scenario"]
+    assert LOAD_INCREASE == RECIPE_2_MEANS["load_increase"]
