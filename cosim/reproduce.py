@@ -85,7 +85,9 @@ def _fig2_track(out_dir: Path) -> Path:
     axes[2].plot(t, np.gradient(v, t))
     axes[2].set_ylabel("rail accel. [m/s²]")
     axes[2].set_xlabel("time [s]")
-    axes[0].set_title("Fig. 2: track input, 15 m/s onto a 5 % gradient")
+    track = sc.parts["track"]
+    axes[0].set_title(f"Fig. 2: track input, {track.speed_m_s:g} m/s onto a "
+                      f"{track.gradient * 100:g} % gradient")
     for ax in axes:
         ax.grid(True, alpha=0.3)
     return save(fig, out_dir / "fig2_track_input.png")

@@ -22,6 +22,7 @@ import numpy as np
 from cosim.errors import ConfigError
 
 LOAD_INCREASE = 0.25  # docs/model.md: the load ramp adds 25 % of the nominal mass
+SPEED_M_S = 15.0  # Fig. 2: the vehicle's speed, on the gradient and on a rough track alike
 
 
 def option(default=MISSING, *, unit: str, help: str, rule: str = "",
@@ -62,7 +63,8 @@ class Track(Part):
     """Gradient entry (Fig. 2): ż_t rises to speed·gradient, jerk- and acceleration-limited."""
 
     key = "track"
-    speed_m_s: float = option(15.0, unit="m/s", help="vehicle speed", rule="non_negative")
+    speed_m_s: float = option(SPEED_M_S, unit="m/s", help="vehicle speed",
+                              rule="non_negative")
     gradient: float = option(0.05, unit="", help="track gradient (rise over run)")
     accel_m_s2: float = option(0.5, unit="m/s²", help="limit of the rail's vertical "
                                "acceleration", rule="positive")
@@ -142,7 +144,8 @@ class RandomTrack(Part):
     key = "random"
     roughness_m: float = option(1e-7, unit="m", help="track roughness A_r",
                                 rule="non_negative")
-    speed_m_s: float = option(15.0, unit="m/s", help="vehicle speed", rule="non_negative")
+    speed_m_s: float = option(SPEED_M_S, unit="m/s", help="vehicle speed",
+                              rule="non_negative")
     seed: int = option(0, unit="", help="seed of the noise", rule="non_negative")
 
     def rail_sampler(self, step_s: float) -> Callable[[np.ndarray], np.ndarray]:
