@@ -1,7 +1,10 @@
 """Sweep figures: each metric against each factor, and a Table II pass/fail map over two factors.
 
 A failed run (FMU error, contact with the rail) is drawn as a red cross in every figure, so it
-is never mistaken for a good point.
+is never mistaken for a good point. A run whose scenario a metric's check does not apply to
+(its `pass.<metric>` is empty: n/a, cosim.metrics) is not drawn in that metric's figure: a
+settling time of a random track is no settling time. A metric that applies to no run has no
+figure.
 
 In the metric figures each group (e.g. each controller) has its own colour and marker, drawn
 hollow and shifted sideways by a small fraction of the spacing of the factor's values (DODGE),
@@ -57,6 +60,11 @@ def metric_figures(table: pa.Table, factors: list[str], out_dir: Path, by: str |
     failed = np.array([s != "completed" for s in columns["status"]])
     paths = []
     for metric in metrics or METRICS:
+        verdicts = columns.get(f"pass.{metric}")
+        applies = (np.ones(len(failed), dtype=bool) if verdicts is None
+                   else np.array([v is not None for v in verdicts], dtype=bool))
+        if not applies.any():
+            continue
         label, scale = REGISTRY[metric].axis_label, REGISTRY[metric].scale
         y = np.array(columns[metric], dtype=float) * scale
         fig, axes = plt.subplots(1, len(factors), figsize=(4.2 * len(factors), 3.4),
@@ -68,12 +76,12 @@ def metric_figures(table: pa.Table, factors: list[str], out_dir: Path, by: str |
             for k, ((name, mask), shift) in enumerate(zip(groups, _dodge(x, len(groups)),
                                                           strict=True)):
                 shifted[mask] += shift
-                ok = mask & ~failed
+                ok = mask & ~failed & applies
                 ax.plot(shifted[ok], y[ok], MARKERS[k % len(MARKERS)], ms=5, mfc="none",
                         mew=1.1, color=COLOURS[k % len(COLOURS)], alpha=0.8, label=name or None)
-            if failed.any():
-                ax.plot(shifted[failed], y[failed], "x", color="tab:red", ms=6,
-                        label="run failed")
+            if (failed & applies).any():
+                ax.plot(shifted[failed & applies], y[failed & applies], "x", color="tab:red",
+                        ms=6, label="run failed")
             if ticks:
                 ax.set_xticks(range(len(ticks)), ticks)
             ax.set_xlabel(factor)

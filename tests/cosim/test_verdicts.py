@@ -94,3 +94,24 @@ def test_sweep_table_leaves_n_a_checks_empty(tmp_path):
     # 0.2 s of the track: not settled, and so no Table II pass
     assert rows["track"]["pass.settling_time_s"] is False
     assert rows["track"]["table_ii_pass"] is False
+
+
+def test_sweep_figures_leave_out_the_runs_a_metric_does_not_apply_to(tmp_path, monkeypatch):
+    import matplotlib
+    import pyarrow as pa
+
+    from cosim.sweep import figures
+
+    matplotlib.use("Agg")
+    table = pa.table({"case": [0, 1, 2], "scenario.name": ["track", "random", "random"],
+                      "status": ["completed"] * 3, "settling_time_s": [2.0, 0.2, 0.2],
+                      "pass.settling_time_s": [True, None, None]})
+    drawn = []
+    monkeypatch.setattr(figures, "save", lambda fig, path: drawn.append(fig) or path)
+    figures.metric_figures(table, ["scenario.name"], tmp_path, metrics=("settling_time_s",))
+    (points,) = drawn[0].axes[0].get_lines()
+    assert list(points.get_ydata()) == [2.0]  # the track run alone
+    drawn.clear()
+    figures.metric_figures(table.slice(1), ["scenario.name"], tmp_path,
+                           metrics=("settling_time_s",))
+    assert drawn == []  # random runs only: no settling figure at all
