@@ -1,9 +1,10 @@
 """Performance measures of a run, the paper's Table II limits, and the verdicts on them.
 
-`REGISTRY` is the one list of the metrics: each one's name, unit, labels, definition, Table II
-limit and which scenarios its check applies to. The sweep table's columns, the sweep figures'
-axis labels, the printed summary of `maglev-cosim run` and the README's table of metrics are
-made from it (tests/cosim/test_registries.py checks the README against it).
+`REGISTRY` is the one list of the metrics: each one's name, unit, labels, definition, how it
+is computed (a `Computation`: over a whole run, and stretch by stretch as the master feeds it),
+Table II limit and which scenarios its check applies to. The sweep table's columns, the sweep
+figures' axis labels, the printed summary of `maglev-cosim run` and the README's table of
+metrics are made from it (tests/cosim/test_registries.py checks the README against it).
 
 | metric               | unit | definition                                                    |
 |----------------------|------|---------------------------------------------------------------|
@@ -43,14 +44,119 @@ def _settling_scenarios(scenario: str) -> bool:
 
 
 @dataclass(frozen=True)
+class Stretch:
+    """Consecutive steps of a run (or all of them): 1-D arrays in time order, SI units."""
+
+    time_s: np.ndarray
+    gap_dev_m: np.ndarray  # gap − Go
+    u_coil_V: np.ndarray  # V_coil − Vo
+    velocity_m_s: np.ndarray  # the magnet's vertical velocity
+
+
+@dataclass(frozen=True)
+class Computation:
+    """How one metric is computed: over a whole run at once (`whole`, the definition), and
+    fed in consecutive stretches (`start`, then `feed` per stretch, then `value`), which must
+    give the same number (tests/cosim/test_metrics.py)."""
+
+    whole: Callable[[Stretch, float], float]  # (the run, scenario start) → value
+    start: object  # the state before any step
+    feed: Callable[[object, Stretch], object]  # (state, next stretch) → state
+    value: Callable[[object, float], float]  # (state, scenario start) → value
+
+
+def peak_of(column: str) -> Computation:
+    """max |x| of one column."""
+    return Computation(
+        whole=lambda s, _: float(np.max(np.abs(getattr(s, column)))),
+        start=0.0, feed=lambda peak, s: max(peak, float(np.abs(getattr(s, column)).max())),
+        value=lambda peak, _: peak)
+
+
+def last_of(column: str) -> Computation:
+    """x at the last step."""
+    return Computation(whole=lambda s, _: float(getattr(s, column)[-1]), start=None,
+                       feed=lambda _, s: float(getattr(s, column)[-1]),
+                       value=lambda last, _: last)
+
+
+def rms_of(column: str) -> Computation:
+    """RMS of one column: Σx² and the count, fed stretch by stretch."""
+    def feed(state: tuple[float, int], s: Stretch) -> tuple[float, int]:
+        x = getattr(s, column)
+        return state[0] + float(np.dot(x, x)), state[1] + len(x)
+
+    return Computation(whole=lambda s, _: float(np.sqrt(np.mean(getattr(s, column) ** 2))),
+                       start=(0.0, 0), feed=feed,
+                       value=lambda state, _: float(np.sqrt(state[0] / state[1])))
+
+
+def _settling_whole(s: Stretch, scenario_start_s: float) -> float:
+    peak = float(np.max(np.abs(s.gap_dev_m)))
+    outside = np.nonzero(np.abs(s.gap_dev_m) > SETTLING_BAND * peak)[0]
+    if peak == 0.0 or len(outside) == 0:
+        return 0.0
+    return max(0.0, float(s.time_s[outside[-1]]) - scenario_start_s)
+
+
+def _settling_feed(state: tuple, s: Stretch) -> tuple:
+    """Settling time needs the final peak P, unknown until the end: the last k with
+    |d_k| > 2 %·P. Keep the running peak and the last k above 2 % of it. When a later stretch
+    raises the peak, its own maximum is above 2 % of the new peak, so the last step above the
+    new band lies in that stretch or after it: what came before never matters again."""
+    peak, outside_s = state
+    size = np.abs(s.gap_dev_m)
+    peak = max(peak, float(size.max()))
+    above = size > SETTLING_BAND * peak
+    if above.any():
+        outside_s = float(s.time_s[len(size) - 1 - int(np.argmax(above[::-1]))])
+    return peak, outside_s
+
+
+def _settling_value(state: tuple, scenario_start_s: float) -> float:
+    peak, outside_s = state
+    return 0.0 if peak == 0.0 or outside_s is None else max(0.0, outside_s - scenario_start_s)
+
+
+SETTLING = Computation(whole=_settling_whole, start=(0.0, None), feed=_settling_feed,
+                       value=_settling_value)
+
+
+def _accel_whole(s: Stretch, _: float) -> float:
+    accel = (np.diff(s.velocity_m_s) / np.diff(s.time_s) if len(s.time_s) > 1
+             else np.zeros(1))
+    return float(np.sqrt(np.mean(accel**2)))
+
+
+def _accel_feed(state: tuple, s: Stretch) -> tuple:
+    """Σa² and the count of a = Δv/Δt, with the last time and velocity of the stretch before
+    (the acceleration across the boundary)."""
+    sum_a2, n_a, t_last, v_last = state
+    time_s, velocity_m_s = s.time_s, s.velocity_m_s
+    if t_last is not None:
+        time_s = np.concatenate(([t_last], time_s))
+        velocity_m_s = np.concatenate(([v_last], velocity_m_s))
+    accel = np.diff(velocity_m_s) / np.diff(time_s)
+    return (sum_a2 + float(np.dot(accel, accel)), n_a + len(accel), float(time_s[-1]),
+            float(velocity_m_s[-1]))
+
+
+ACCEL_RMS = Computation(
+    whole=_accel_whole, start=(0.0, 0, None, None), feed=_accel_feed,
+    value=lambda state, _: float(np.sqrt(state[0] / state[1])) if state[1] else 0.0)
+
+
+@dataclass(frozen=True)
 class Metric:
-    """One performance measure of a run: what it is called, measured in, and judged by."""
+    """One performance measure of a run: what it is called, measured in, how it is computed,
+    and judged by."""
 
     name: str  # its key in summary.json, the sweep table and `RunResult.metrics`
     unit: str  # SI, as stored
     definition: str  # one line, for the docs
     label: str  # the printed summary's words ("peak gap deviation 5.281 mm")
     axis: str  # a figure's axis label, without the unit
+    compute: Computation
     scale: float = 1.0  # from the SI value to the shown one
     shown_unit: str = ""  # the unit shown (default: the SI unit)
     shown_format: str = ".3f"
@@ -73,23 +179,23 @@ class Metric:
 
 REGISTRY: dict[str, Metric] = {m.name: m for m in (
     Metric("peak_gap_dev_m", "m", "max |gap − Go|", "peak gap deviation",
-           "peak air-gap deviation", 1e3, "mm",
+           "peak air-gap deviation", peak_of("gap_dev_m"), 1e3, "mm",
            limit=lambda Go, Io, Rc: 0.0075),  # Table II: maximum air gap deviation 0.0075 m
     Metric("peak_u_coil_V", "V", "max |V_coil − Vo|", "peak voltage deviation",
-           "peak coil voltage deviation", shown_format=".2f",
+           "peak coil voltage deviation", peak_of("u_coil_V"), shown_format=".2f",
            limit=lambda Go, Io, Rc: 3 * Io * Rc),  # Table II: 300 V = 3·Io·Rc
     Metric("settling_time_s", "s",
            "last time |gap − Go| exceeds 2 % of its peak, from scenario start", "settling",
-           "settling time", limit=lambda Go, Io, Rc: 3.0,  # Table II: settling time ≤ 3 s
+           "settling time", SETTLING, limit=lambda Go, Io, Rc: 3.0,  # Table II: settling time ≤ 3 s
            applies_to=_settling_scenarios),
     Metric("steady_state_error_m", "m", "gap − Go at the end of the run", "steady-state error",
-           "steady-state gap error", 1e3, "mm", ".2e",
+           "steady-state gap error", last_of("gap_dev_m"), 1e3, "mm", ".2e",
            # Table II: zero (judged within the settling band)
            limit=lambda Go, Io, Rc: 0.0, applies_to=_settling_scenarios),
     Metric("rms_gap_dev_m", "m", "RMS of gap − Go", "RMS gap deviation", "RMS gap deviation",
-           1e3, "mm"),
+           rms_of("gap_dev_m"), 1e3, "mm"),
     Metric("rms_accel_m_s2", "m/s²", "RMS of the magnet's vertical acceleration (ride quality)",
-           "RMS acceleration", "RMS vertical acceleration"),
+           "RMS acceleration", "RMS vertical acceleration", ACCEL_RMS),
 )}
 METRICS = tuple(REGISTRY)
 CHECKS = tuple(name for name, m in REGISTRY.items() if m.limit is not None)  # Table II's
@@ -110,21 +216,16 @@ class MetricsStream:
     """The metrics of a run, fed its communication steps in consecutive stretches.
 
     The master feeds every step, whatever it records, from a buffer of one chunk: the state
-    here is a few numbers, so memory does not grow with the run. Each metric is the table's
-    definition over all steps fed; fed everything at once it is `compute_metrics`.
-
-    Settling time needs the final peak P, unknown until the end: the last k with
-    |d_k| > 2 %·P. Keep the running peak and the last k above 2 % of it. When a later stretch
-    raises the peak, its own maximum is above 2 % of the new peak, so the last step above the
-    new band lies in that stretch or after it: what came before never matters again.
+    here is a few numbers per metric (each metric's `Computation`), so memory does not grow
+    with the run. Each metric is its definition over all steps fed; fed everything at once it
+    is `compute_metrics`.
     """
 
     def __init__(self, scenario_start_s: float) -> None:
         self.scenario_start_s = scenario_start_s
-        # (steps fed, peak |d|, time of the last |d| > band·peak, peak |u|, Σd², last d, Σa²,
-        #  count of a, last time, last velocity): one tuple, replaced whole, so that a Ctrl-C
-        #  inside `update` leaves the state of the stretches before it, never half of one
-        self._state = (0, 0.0, None, 0.0, 0.0, 0.0, 0.0, 0, None, None)
+        # (steps fed, each metric's state): one tuple, replaced whole, so that a Ctrl-C inside
+        # `update` leaves the state of the stretches before it, never half of one
+        self._state = (0, tuple(m.compute.start for m in REGISTRY.values()))
 
     @property
     def steps(self) -> int:
@@ -134,66 +235,33 @@ class MetricsStream:
     def update(self, time_s: np.ndarray, gap_dev_m: np.ndarray, u_coil_V: np.ndarray,
                velocity_m_s: np.ndarray) -> None:
         """The next len(time_s) steps (the 1-D arrays of one stretch, in time order)."""
-        n = len(time_s)
-        if n == 0:
+        if len(time_s) == 0:
             return
-        steps, peak, outside_s, peak_u, sum_d2, _, sum_a2, n_a, t_last, v_last = self._state
-        size = np.abs(gap_dev_m)
-        peak = max(peak, float(size.max()))
-        above = size > SETTLING_BAND * peak
-        if above.any():
-            outside_s = float(time_s[n - 1 - int(np.argmax(above[::-1]))])
-        if t_last is not None:  # the acceleration across the boundary with the last stretch
-            time_s = np.concatenate(([t_last], time_s))
-            velocity_m_s = np.concatenate(([v_last], velocity_m_s))
-        accel = np.diff(velocity_m_s) / np.diff(time_s)
-        self._state = (
-            steps + n, peak, outside_s, max(peak_u, float(np.abs(u_coil_V).max())),
-            sum_d2 + float(np.dot(gap_dev_m, gap_dev_m)), float(gap_dev_m[-1]),
-            sum_a2 + float(np.dot(accel, accel)), n_a + len(accel),
-            float(time_s[-1]), float(velocity_m_s[-1]),
-        )
+        stretch = Stretch(time_s, gap_dev_m, u_coil_V, velocity_m_s)
+        steps, states = self._state
+        self._state = (steps + len(time_s), tuple(
+            m.compute.feed(state, stretch)
+            for m, state in zip(REGISTRY.values(), states, strict=True)))
 
     def result(self) -> dict[str, float]:
         """The metrics of the steps fed; NaN for every metric when none was (no data)."""
-        steps, peak, outside_s, peak_u, sum_d2, last_d, sum_a2, n_a, _, _ = self._state
+        steps, states = self._state
         if steps == 0:
             return dict.fromkeys(METRICS, float("nan"))
-        settling = 0.0 if peak == 0.0 or outside_s is None else max(
-            0.0, outside_s - self.scenario_start_s)
-        return {
-            "peak_gap_dev_m": peak,
-            "peak_u_coil_V": peak_u,
-            "settling_time_s": settling,
-            "steady_state_error_m": last_d,
-            "rms_gap_dev_m": float(np.sqrt(sum_d2 / steps)),
-            "rms_accel_m_s2": float(np.sqrt(sum_a2 / n_a)) if n_a else 0.0,
-        }
+        return {m.name: m.compute.value(state, self.scenario_start_s)
+                for m, state in zip(REGISTRY.values(), states, strict=True)}
 
 
 def compute_metrics(
     time_s: np.ndarray, gap_dev_m: np.ndarray, u_coil_V: np.ndarray, velocity_m_s: np.ndarray,
     scenario_start_s: float,
 ) -> dict[str, float]:
-    """The metrics of a whole series at once (every row a step), as the table defines them;
+    """The metrics of a whole series at once (every row a step), by each one's definition;
     a run computes them with `MetricsStream` from every step, whatever it records."""
     if len(time_s) == 0:
         return dict.fromkeys(METRICS, float("nan"))
-    peak = float(np.max(np.abs(gap_dev_m)))
-    outside = np.nonzero(np.abs(gap_dev_m) > SETTLING_BAND * peak)[0]
-    if peak == 0.0 or len(outside) == 0:
-        settling = 0.0
-    else:
-        settling = max(0.0, float(time_s[outside[-1]]) - scenario_start_s)
-    accel = np.diff(velocity_m_s) / np.diff(time_s) if len(time_s) > 1 else np.zeros(1)
-    return {
-        "peak_gap_dev_m": peak,
-        "peak_u_coil_V": float(np.max(np.abs(u_coil_V))),
-        "settling_time_s": settling,
-        "steady_state_error_m": float(gap_dev_m[-1]),
-        "rms_gap_dev_m": float(np.sqrt(np.mean(gap_dev_m**2))),
-        "rms_accel_m_s2": float(np.sqrt(np.mean(accel**2))),
-    }
+    run = Stretch(time_s, gap_dev_m, u_coil_V, velocity_m_s)
+    return {m.name: m.compute.whole(run, scenario_start_s) for m in REGISTRY.values()}
 
 
 def settled(metrics: dict[str, float]) -> bool:
