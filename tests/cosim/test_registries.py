@@ -195,3 +195,13 @@ def test_no_default_an_id_leaves_out_has_changed():
            for scenario, f in found}
     assert {k: now.get(k) for k in RECIPE_2_MEANS["scenario"]} == RECIPE_2_MEANS["scenario"]
     assert LOAD_INCREASE == RECIPE_2_MEANS["load_increase"]
+
+
+def test_the_readme_names_every_controller_scenario_and_scenario_option():
+    text = (ROOT / "README.md").read_text()
+    usage = text[text.index("    maglev-cosim run [--plant FMU]"):]
+    assert f"[--controller {'|'.join(CONTROLLER_KINDS)}]" in usage
+    assert f"[--scenario {'|'.join(SCENARIO_KINDS)}]" in usage
+    listed = re.search(r"Every scenario number is an option \(([^)]*)\)", text).group(1)
+    assert re.findall(r"`(--[\w-]+)`", listed) == [
+        flag(name) for name in ["mass_kg", *option_fields()]]
