@@ -58,6 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers import design_options
 from cosim.errors import ConfigError, CosimError
 from cosim.regress.cases import Case, ClosedLoopCase, FmuCase, Where, grid_problem
 from cosim.regress.compare import Tolerance
@@ -69,9 +70,9 @@ BUILT_IN_TOLERANCES = {"closed-loop": CLOSED_LOOP, "maglev-plant": OPEN_LOOP}
 COMMON_KEYS = {"kind", "fmu", "fmi_version", "interface", "start_s", "stop_s", "step_s", "rtol",
                "record_interval_s", "tolerances"}
 KEYS = {
-    "closed-loop": COMMON_KEYS | {"controller", "scenario", "plant_map", "observer_gain",
-                                  "integral_weight", "voltage_limit", "scenario_options",
-                                  "plant_parameters"},
+    # a closed loop's run_on options: the controllers' design options among them
+    "closed-loop": COMMON_KEYS | {"controller", "scenario", "plant_map", *design_options(),
+                                  "voltage_limit", "scenario_options", "plant_parameters"},
     "fmu": COMMON_KEYS | {"inputs", "input_rule", "outputs", "start_values"},
 }
 CLOSED_LOOP_DEFAULTS = {"start_s": 0.0, "step_s": 1e-3, "stop_s": 5.0, "rtol": 1e-10}
@@ -363,7 +364,7 @@ def _closed_loop(s: _Spec, fmu: Path | None, version: int | None,
     if numbers["rtol"] >= 1:
         raise s.error("rtol", f"rtol must be below 1, got {numbers['rtol']:g}")
     run_options: dict = {}
-    for key in ("observer_gain", "integral_weight"):
+    for key in design_options():
         if key in s.spec:
             run_options[key] = s.number(key)
     if "voltage_limit" in s.spec:
