@@ -231,6 +231,13 @@ class Scenario:
     mass_kg: float = 1000.0  # the constant suspended mass when no part gives a mass
     options: dict = field(default_factory=dict)
 
+    def __getattr__(self, key: str):
+        """A part by its key as an attribute (`sc.track`), None where this scenario has none:
+        how the parts were reached before they were a list."""
+        if key in {p.key for kind in SCENARIO_KINDS.values() for p in kind.parts}:
+            return self.__dict__.get("parts", {}).get(key)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {key!r}")
+
     @property
     def start_s(self) -> float:
         """When the disturbance begins (settling time is measured from here)."""

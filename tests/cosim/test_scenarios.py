@@ -97,3 +97,10 @@ def test_a_level_track_or_standing_vehicle_is_no_disturbance_without_warnings(op
         sc = make_scenario("track", 1000.0, **options)
         v, _ = sc.sample(np.arange(0, 3, 1e-3), 1e-3)
     assert np.all(v == 0.0) and sc.parts["track"].duration_s == 0.0
+
+
+def test_a_part_is_an_attribute_by_its_key_and_none_where_absent():
+    sc = make_scenario("load", 1000.0)
+    assert sc.track is sc.parts["track"] and sc.load is sc.parts["load"] and sc.random is None
+    with pytest.raises(AttributeError, match="no attribute 'bogus'"):
+        sc.bogus  # noqa: B018
