@@ -19,13 +19,15 @@ from controllers import (
     DiscreteController,
     LinearModel,
     design_controller,
+    design_defaults,
+    design_options,
     paper_model,
 )
 from cosim.design_cache import cached_design
 from cosim.errors import ConfigError
 from cosim.master import Trajectory, grid_size, simulate
-from cosim.metrics import table_ii_checks, table_ii_limits
-from cosim.options import check_options
+from cosim.metrics import CHECKS, table_ii_checks, table_ii_limits
+from cosim.options import DEFAULTS, check_options
 from cosim.plant import FmuPlant
 from cosim.plant.map import PlantMap, load_plant_map
 from cosim.plant.model_exchange import EVENT_TOL_S
@@ -108,16 +110,12 @@ def _design(name: str, model: LinearModel, step_s: float, **options) -> Discrete
     return replace(_DESIGNS[key])
 
 
-# the design options a user sets (run_on's defaults); others are the model's or the limit's
-_DESIGN_DEFAULTS = {"observer_gain": 15.0, "integral_weight": None}
-
-
 def _checked_design(name: str, model: LinearModel, step_s: float,
                     options: dict) -> DiscreteController:
     """design_controller, or a ConfigError naming the design options it cannot work with: an
     extreme gain or weight (finite, positive) can fail to solve or give gains that overflow."""
     given = ", ".join(f"{k} = {v:g}" for k, v in options.items()
-                      if v is not None and v != _DESIGN_DEFAULTS.get(k, v))
+                      if v is not None and v != design_defaults().get(k, v))
     what = f"the {name} controller" + (f" with {given}" if given else "")
     hint = "choose a value nearer the default" if given else "check the linear model"
     try:
@@ -132,10 +130,11 @@ def _checked_design(name: str, model: LinearModel, step_s: float,
 
 
 def open_plant(
-    plant: str | Path | None = None, interface: str = "cs", rtol: float = 1e-10,
+    plant: str | Path | None = None, interface: str = DEFAULTS["interface"],
+    rtol: float = DEFAULTS["rtol"],
     plant_interface: PlantInterface | None = None, instance_name: str = "plant",
     isolate: bool = False, timeout_s: float | None = None, event_tol_s: float = EVENT_TOL_S,
-    integrator: str = "dopri5",
+    integrator: str = DEFAULTS["integrator"],
 ) -> FmuPlant:
     """The plant FMU (default: the project's own, FMI 2), ready for `run_on`.
 
@@ -145,8 +144,8 @@ def open_plant(
     o = check_options({"plant": plant, "interface": interface, "rtol": rtol, "isolate": isolate,
                        "timeout_s": timeout_s, "event_tol_s": event_tol_s,
                        "integrator": integrator})
-    plant, interface, rtol, timeout_s = o["plant"], o["interface"] or "cs", o["rtol"], o[
-        "timeout_s"]
+    plant, interface, rtol, timeout_s = (o["plant"], o["interface"] or DEFAULTS["interface"],
+                                         o["rtol"], o["timeout_s"])
     if not isinstance(plant_interface, PlantInterface) and plant_interface is not None:
         raise ConfigError(f"plant_interface must be a PlantInterface, got {plant_interface!r}")
     if plant is None:
@@ -166,23 +165,25 @@ def open_plant(
 
 def run_on(
     plant: FmuPlant,
-    controller: str = "dobc",
-    scenario: str = "track",
-    step_s: float = 1e-3,
-    stop_s: float = 5.0,
-    start_s: float = 0.0,
-    voltage_limit: bool = False,
-    observer_gain: float = 15.0,
-    integral_weight: float | None = None,
+    controller: str = DEFAULTS["controller"],
+    scenario: str = DEFAULTS["scenario"],
+    step_s: float = DEFAULTS["step_s"],
+    stop_s: float = DEFAULTS["stop_s"],
+    start_s: float = DEFAULTS["start_s"],
+    voltage_limit: bool = DEFAULTS["voltage_limit"],
     scenario_options: dict | None = None,
     plant_parameters: dict[str, float] | None = None,
     model: LinearModel | None = None,
     design_parameters: PlantParameters = PAPER,
-    record_every: int = 1,
+    record_every: int = DEFAULTS["record_every"],
     operating_point: OperatingPoint | None = None,
     progress: Callable[[int], None] | None = None,
+    **design: float | None,
 ) -> RunResult:
     """One closed loop on an open plant (which is started here; reset it between runs).
+
+    design: the controllers' design options by name (controllers.design_options: the DOBC's
+    observer_gain, LQR-I's integral_weight, ...), each at its default unless given.
 
     operating_point: what the controller regulates about; default, the plant interface's
     (a sweep that redesigns for perturbed parameters passes theirs).
@@ -195,10 +196,15 @@ def run_on(
 
     Every option is checked by its rule in cosim.options: a bad one is a ConfigError naming it.
     """
+    unknown = sorted(set(design) - set(design_options()))
+    if unknown:
+        raise ConfigError(f"run_on() has no option {unknown[0]!r}; the design options are "
+                          f"{', '.join(design_options())}")
+    design = design_defaults() | design
     o = check_options({
         "controller": controller, "scenario": scenario, "step_s": step_s, "stop_s": stop_s,
-        "start_s": start_s, "voltage_limit": voltage_limit, "observer_gain": observer_gain,
-        "integral_weight": integral_weight, "scenario_options": scenario_options,
+        "start_s": start_s, "voltage_limit": voltage_limit, **design,
+        "scenario_options": scenario_options,
         "plant_parameters": plant_parameters, "record_every": record_every})
     controller, scenario, step_s, stop_s, start_s = (
         o[k] for k in ("controller", "scenario", "step_s", "stop_s", "start_s"))
@@ -223,7 +229,7 @@ def run_on(
     model = model or paper_model(params)
     ctrl = _design(controller, model, step_s,
                    u_limit_V=limits["peak_u_coil_V"] if o["voltage_limit"] else None,
-                   observer_gain=o["observer_gain"], integral_weight=o["integral_weight"])
+                   **{name: o[name] for name in design})
     config = {
         "plant": _display_path(plant.path), "interface": plant.kind, "controller": controller,
         "scenario": sc.describe(), "step_s": step_s, "start_s": start_s, "stop_s": stop_s,
@@ -240,10 +246,11 @@ def run_on(
                     record_every=o["record_every"], operating_point=operating_point,
                     progress=progress)
     metrics = traj.metrics
-    checks = table_ii_checks(metrics, limits)
+    checks = table_ii_checks(metrics, limits, scenario)
     if traj.status != "completed":
-        for check in checks.values():  # a run that stopped early has not shown it meets one
-            check["pass"] = False
+        for key in CHECKS:  # a run that stopped early has not shown it meets one that applies
+            if checks[key]["pass"] is not None:
+                checks[key]["pass"] = False
     return RunResult(
         trajectory=traj, metrics=metrics, table_ii=checks,
         gains=ctrl.gains, config=config, status=traj.status, message=traj.message,
@@ -284,14 +291,14 @@ def mapped_plant(plant_map: str | Path, plant: str | Path | None = None,
 def run(
     plant: str | Path | None = None,
     interface: str | None = None,
-    rtol: float = 1e-10,
+    rtol: float = DEFAULTS["rtol"],
     out_dir: str | Path | None = None,
     plot: bool = True,
     plant_map: str | Path | None = None,
     isolate: bool | None = None,
     timeout_s: float | None = None,
     event_tol_s: float = EVENT_TOL_S,
-    integrator: str = "dopri5",
+    integrator: str = DEFAULTS["integrator"],
     **options,
 ) -> RunResult:
     """Run one closed-loop co-simulation and, with out_dir, write its files there.
@@ -304,8 +311,8 @@ def run(
     with `integrator` "dopri5" (default) or "cvode" (stiff) at rtol, dopri5's state events
     located to event_tol_s; see cosim.plant.model_exchange).
     options: those of `run_on` (controller, scenario, step_s, stop_s, start_s, voltage_limit
-    — clip |V_coil − Vo| to Table II's 3·Io·Rc —, observer_gain, integral_weight,
-    scenario_options, plant_parameters, progress).
+    — clip |V_coil − Vo| to Table II's 3·Io·Rc —, scenario_options, plant_parameters,
+    progress, and the controllers' design options: observer_gain, integral_weight, ...).
     isolate / timeout_s: run the FMU in a child process (see open_plant); a map's
     [plant] isolate = true asks for it too.
     """
@@ -328,7 +335,8 @@ def run(
                             timeout_s=timeout_s if timeout_s is not None else pm.timeout_s,
                             event_tol_s=event_tol_s, integrator=integrator)
     else:
-        opened = open_plant(plant, interface or "cs", rtol, isolate=bool(isolate),
+        opened = open_plant(plant, interface or DEFAULTS["interface"], rtol,
+                            isolate=bool(isolate),
                             timeout_s=timeout_s, event_tol_s=event_tol_s,
                             integrator=integrator)
     with opened as p:
@@ -342,5 +350,6 @@ def run(
     return result
 
 
-# the keywords `run` passes on to `run_on` (all but the open plant)
-_RUN_ON_OPTIONS = tuple(inspect.signature(run_on).parameters)[1:]
+# the keywords `run` passes on to `run_on` (all but the open plant, and the design options
+# by name instead of **design)
+_RUN_ON_OPTIONS = (*tuple(inspect.signature(run_on).parameters)[1:-1], *design_options())
