@@ -141,7 +141,7 @@ def test_two_instances_interleaved_match_their_solo_runs(fmus, version, kind):
 
 NUMBERS = st.sampled_from(["0", "-1", "1e-3", "0.5", "2", "nan", "abc", "1e3", ""])
 OPTION_VALUES = {
-    "--controller": st.sampled_from(["dobc", "lqr", "lqri", "pid"]),
+    "--controller": st.sampled_from(["dobc", "lqr", "lqri", "no-such-controller"]),
     "--scenario": st.sampled_from(["track", "load", "random", "none", "hill"]),
     "--interface": st.sampled_from(["cs", "me", "xx"]),
     "--step": st.sampled_from(["1e-3", "2e-3", "5e-3", "0", "-1e-3", "0.003", "x"]),
