@@ -232,6 +232,8 @@ def _model_description(model: ModelSource, version: int, token: str, vrs: dict[s
         groups.append((None, "EventIndicator", [by_name[n] for n in model.event_indicators],
                        runtime_dependencies))
     for fmi2_group, fmi3_tag, members, dependencies in groups:
+        if version == 2 and not members:  # FMI 2's schema has no empty group (no states)
+            continue
         parent = ET.SubElement(structure, fmi2_group) if version == 2 else structure
         for v in members:
             unknown(parent, "Unknown" if version == 2 else fmi3_tag, v, dependencies(v, table))

@@ -3,6 +3,7 @@
 
 #include "cosimulation.h"
 
+#if N_STATES > 0
 /* Dormand & Prince (1980) coefficients; b equals the last row of a (FSAL), e = b5 - b4. */
 static const double c[7] = {0, 1.0 / 5, 3.0 / 10, 4.0 / 5, 8.0 / 9, 1, 1};
 static const double a[7][6] = {
@@ -272,3 +273,25 @@ Status doStep(ModelInstance *instance, double H) {
     instance->isDirty = false;
     return OK;
 }
+#else
+/* A model without continuous states (a sampled controller) has nothing to integrate: the step
+ * crosses its time events in order, each handled with the inputs held, and ends on the
+ * communication point, where a due event is handled too (as after the solver's last step). */
+Status doStep(ModelInstance *instance, double H) {
+    const double tEnd = instance->time + H;
+    while (instance->nextEventTimeDefined
+           && instance->nextEventTime < tEnd - EVENT_TIME_TOLERANCE(tEnd)) {
+        instance->time = instance->nextEventTime;
+        instance->isDirty = true;
+        if (eventIteration(instance) > Warning) return finish(instance, Error);
+    }
+    instance->time = tEnd;
+    instance->isDirty = true;
+    if (instance->nextEventTimeDefined
+        && instance->nextEventTime <= tEnd + EVENT_TIME_TOLERANCE(tEnd)
+        && eventIteration(instance) > Warning) {
+        return finish(instance, Error);
+    }
+    return updateValues(instance);
+}
+#endif

@@ -138,12 +138,14 @@ Status exitInitializationMode(ModelInstance *instance) {
     instance->isDirty = true;
     Status status = updateValues(instance);
     if (status > Warning) return status;
+#if N_STATES > 0 /* a model without continuous states has no solver to tolerate */
     if (!(instance->data.rtol > 0 && instance->data.atol > 0)) {
         logError(instance, "the solver tolerances must be positive (rtol = %g, atol = %g)",
                  instance->data.rtol, instance->data.atol);
         instance->state = ModelError;
         return Error;
     }
+#endif
     instance->state = instance->type == ModelExchange ? EventMode : StepMode;
     logEvent(instance, "initialized: I = %g A, Z_dot = %g m/s, G = %g m", instance->data.I,
              instance->data.Z_dot, instance->data.G);

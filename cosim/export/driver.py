@@ -1,0 +1,120 @@
+"""A controller FMU (cosim.export.controller, or any FMU with its interface) in the project's
+master: `FmuController` offers what `cosim.master.simulate` uses of a DiscreteController, so the
+same loop runs the Python controller or the exported C one, and the two can be compared.
+
+Per communication point t_k: set the measured outputs, read V_coil and the estimates (direct
+feedthrough: they answer the inputs just set), then step the FMU to t_k + h, which takes its
+sample there with the inputs held, as DiscreteController.advance does.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from cosim.errors import PlantError, SimulationError
+from cosim.export.controller import INPUTS, OUTPUTS
+
+
+class FmuController:
+    """The controller FMU at `path` (FMI 2 or 3 Co-Simulation), stepped at `step_s` from
+    `start_s`; the deviations the master writes into `measured` are about `operating_point`
+    (gap_m, current_A, voltage_V), those of the FMU's own Go, Io and Vo parameters."""
+
+    def __init__(self, path: str | Path, start_s: float, step_s: float, operating_point,
+                 n_estimates: int, name: str = "controller") -> None:
+        from fmpy import extract, read_model_description
+
+        self.path = Path(path)
+        try:
+            self._md = read_model_description(str(self.path))
+        except Exception as e:  # fmpy raises bare Exceptions for a bad archive or XML
+            raise PlantError(f"{self.path}: not a readable FMU ({e})") from None
+        by_name = {v.name: v for v in self._md.modelVariables}
+        missing = [n for n in (*INPUTS, *OUTPUTS) if n not in by_name]
+        if missing or self._md.coSimulation is None:
+            raise PlantError(f"{self.path}: not a controller FMU (Co-Simulation with inputs "
+                             f"{', '.join(INPUTS)} and outputs {', '.join(OUTPUTS)}); "
+                             f"missing {', '.join(missing) or 'Co-Simulation'}")
+        self._inputs = [by_name[n].valueReference for n in INPUTS]
+        self._outputs = [by_name[n].valueReference for n in OUTPUTS][:1 + n_estimates]
+        self._limited = by_name.get("limited_samples")
+        self.name, self.step_s, self.start_s = name, step_s, start_s
+        self._op = operating_point
+        self._n_estimates = n_estimates
+        self._unzipdir = extract(str(self.path))
+        self._fmu = None
+        self.measured = np.zeros(3)  # [i, z_dot, gap - Go], as DiscreteController's
+        self.applied = np.zeros(1 + n_estimates)  # [u; d_hat]
+        self.limited_steps = 0
+        self._k = 0
+
+    @property
+    def n_estimates(self) -> int:
+        return self._n_estimates
+
+    def _call(self, what: str, f, *args):
+        try:
+            return f(*args)
+        except Exception as e:  # fmpy's FMICallException and friends: the FMU refused
+            raise SimulationError(f"{self.path.name}: {what} failed at t = "
+                                  f"{self.start_s + self.step_s * self._k:.6g} s ({e})",
+                                  self.start_s + self.step_s * self._k) from None
+
+    def reset(self) -> None:
+        """A fresh instance, initialized at the start time (the zero controller state)."""
+        from fmpy.fmi2 import FMU2Slave
+        from fmpy.fmi3 import FMU3Slave
+
+        self.close()
+        cls = FMU2Slave if self._md.fmiVersion.startswith("2") else FMU3Slave
+        fmu = cls(guid=self._md.guid if cls is FMU2Slave else self._md.instantiationToken,
+                  unzipDirectory=self._unzipdir,
+                  modelIdentifier=self._md.coSimulation.modelIdentifier, instanceName=self.name)
+        fmu.instantiate()
+        self._fmu = fmu
+        if cls is FMU2Slave:
+            self._call("setupExperiment", fmu.setupExperiment, None, self.start_s)
+            self._call("enterInitializationMode", fmu.enterInitializationMode)
+            self._set, self._get = fmu.setReal, fmu.getReal
+        else:
+            self._call("enterInitializationMode", fmu.enterInitializationMode, None,
+                       self.start_s)
+            self._set, self._get = fmu.setFloat64, fmu.getFloat64
+        self._call("exitInitializationMode", fmu.exitInitializationMode)
+        self._k = 0
+        self.limited_steps = 0
+        self.measured[:] = 0.0
+        self.applied[:] = 0.0
+
+    def advance(self) -> float:
+        """u = V_coil - Vo for the deviation in `measured`; the FMU then steps one period."""
+        x = self.measured
+        op = self._op
+        self._call("setting the inputs", self._set, self._inputs,
+                   [op.gap_m + x[2], op.current_A + x[0], x[1]])
+        values = self._call("getting the outputs", self._get, self._outputs)
+        u = values[0] - op.voltage_V
+        self.applied[0] = u
+        self.applied[1:] = values[1:]
+        t = self.start_s + self.step_s * self._k
+        self._call("doStep", self._fmu.doStep, t, self.step_s)
+        self._k += 1
+        if self._limited is not None:
+            self.limited_steps = int(self._get([self._limited.valueReference])[0])
+        return u
+
+    def close(self) -> None:
+        if self._fmu is not None:
+            fmu, self._fmu = self._fmu, None
+            try:
+                fmu.terminate()
+            except Exception:  # noqa: S110 - an instance in error cannot terminate; free it
+                pass
+            fmu.freeInstance()
+
+    def __del__(self) -> None:
+        self.close()
+        shutil.rmtree(getattr(self, "_unzipdir", ""), ignore_errors=True)
