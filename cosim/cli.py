@@ -9,7 +9,9 @@ from pathlib import Path
 
 from controllers import CONTROLLERS
 from cosim.arguments import number
+from cosim.coupling import COUPLINGS
 from cosim.errors import ConfigError, CosimError, OutputError
+from cosim.export import cli as export_cli
 from cosim.options import apply, check, scenario_rule
 from cosim.plant import INTERFACES
 from cosim.plant.model_exchange import EVENT_TOL_S, INTEGRATORS
@@ -115,6 +117,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help=f"ME: state events located to this [s] (default {EVENT_TOL_S:g})")
     run.add_argument("--integrator", choices=INTEGRATORS, default="dopri5",
                      help="ME: Dormand-Prince 5(4) (default) or CVode BDF, for a stiff plant")
+    run.add_argument("--coupling", choices=COUPLINGS, default="gauss-seidel",
+                     help="exchange order: gauss-seidel, the controller answers this "
+                     "communication point (default), or jacobi, every component steps from "
+                     "the last one's values (one step of delay; README)")
     run.add_argument("--voltage-limit", action="store_true",
                      help="clip |V_coil - Vo| to Table II's 3·Io·Rc (default: no limit)")
     run.add_argument("--observer-gain", type=number(float), default=15.0, metavar="L",
@@ -149,6 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     regress_cli.add_parser(sub)
     sweep_cli.add_parser(sub)
+    export_cli.add_parser(sub)
 
     bld = sub.add_parser("build-fmu", help="build the plant FMUs (FMI 2 and FMI 3) from C")
     bld.add_argument("--out", type=Path, help="output folder (default: the user cache, "
@@ -180,7 +187,7 @@ def _run(args: argparse.Namespace) -> int:
                          scenario_options=_scenario_options(args), isolate=args.isolate,
                          timeout_s=args.timeout, record_every=args.record_every,
                          event_tol_s=args.event_tol, integrator=args.integrator,
-                         progress=progress)
+                         progress=progress, coupling=args.coupling)
             if progress is not None:
                 progress.note(f"writing {out}/ ...")
             try:
@@ -262,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     commands = {"run": _run, "reproduce": _reproduce, "check-plant": _check_plant,
                 "regress": regress_cli.command, "sweep": sweep_cli.command,
-                "build-fmu": _build_fmu}
+                "build-fmu": _build_fmu, "export-controller": export_cli.command}
     try:
         return commands[args.command](args)
     except (CosimError, FmuBuildError) as e:

@@ -22,6 +22,7 @@ from math import isfinite
 import numpy as np
 
 from controllers.discrete import DiscreteController
+from cosim.coupling import JacobiController
 from cosim.errors import ConfigError, SimulationError
 from cosim.metrics import MetricsStream
 from cosim.options import check
@@ -89,7 +90,7 @@ def simulate(
     plant: FmuPlant, controller: DiscreteController, scenario: Scenario,
     start_s: float, stop_s: float, step_s: float, plant_parameters: dict | None = None,
     record_every: int = 1, operating_point: OperatingPoint | None = None,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int], None] | None = None, coupling: str = "gauss-seidel",
 ) -> Trajectory:
     """Run the closed loop; an FMU failure stops the run but keeps every row reached.
 
@@ -99,8 +100,12 @@ def simulate(
 
     progress: called with the number of points reached, once when the loop starts and then once
     per chunk of CHUNK_STEPS (cosim.progress), never inside a step.
+
+    coupling: "gauss-seidel" (the controller answers the outputs of this communication point)
+    or "jacobi" (it answers those of the last one: one step of delay); see cosim.coupling.
     """
     record_every = check("record_every", record_every)
+    controller = _coupled(controller, check("coupling", coupling))
     # t_k = t0 + k·h is computed where needed (the same doubles as time_grid's): neither the
     # grid nor the scenario is held for every step, only the recording (memory ∝ kept rows)
     steps = grid_size(start_s, stop_s, step_s)
@@ -205,6 +210,22 @@ def simulate(
     return Trajectory(data=data[:rows], status=status, message=message,
                       limited_steps=controller.limited_steps, steps=reached,
                       metrics=stream.result())
+
+
+def _coupled(controller, coupling: str):
+    """The controller as the coupling order has the loop see it. A controller that is not a
+    DiscreteController (an FMU, cosim.export.driver) says which order it keeps itself."""
+    own = getattr(controller, "coupling", None)
+    if own is not None:
+        if own != coupling:
+            raise ConfigError(f"the controller {getattr(controller, 'name', controller)!r} is "
+                              f"coupled {own}, not {coupling}: make it for {coupling}")
+        return controller
+    if coupling == "jacobi":
+        if not isinstance(controller, DiscreteController):
+            raise ConfigError(f"coupling jacobi needs a DiscreteController, not {controller!r}")
+        return JacobiController(controller)
+    return controller
 
 
 def _non_finite(plant, t_s: float, outputs: tuple[float, float, float]) -> SimulationError:

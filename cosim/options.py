@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers import CONTROLLERS
+from cosim.coupling import COUPLINGS
 from cosim.errors import ConfigError
 from cosim.plant import INTERFACES
 from cosim.plant.model_exchange import INTEGRATORS
@@ -104,6 +105,7 @@ RULES: dict[str, Rule] = {
     "record_every": Rule(int, minimum=1),
     "event_tol_s": Rule(float, positive=True, below=1.0),  # Model Exchange: event location
     "integrator": Rule(str, choices=INTEGRATORS),  # Model Exchange
+    "coupling": Rule(str, choices=COUPLINGS),  # the master's exchange order (cosim.coupling)
 }
 PLANT_PARAMETER = Rule(float)  # an FMU start value: any finite number, its sign is the FMU's
 

@@ -180,6 +180,7 @@ def run_on(
     record_every: int = 1,
     operating_point: OperatingPoint | None = None,
     progress: Callable[[int], None] | None = None,
+    coupling: str = "gauss-seidel",
 ) -> RunResult:
     """One closed loop on an open plant (which is started here; reset it between runs).
 
@@ -198,7 +199,8 @@ def run_on(
         "controller": controller, "scenario": scenario, "step_s": step_s, "stop_s": stop_s,
         "start_s": start_s, "voltage_limit": voltage_limit, "observer_gain": observer_gain,
         "integral_weight": integral_weight, "scenario_options": scenario_options,
-        "plant_parameters": plant_parameters, "record_every": record_every})
+        "plant_parameters": plant_parameters, "record_every": record_every,
+        "coupling": coupling})
     controller, scenario, step_s, stop_s, start_s = (
         o[k] for k in ("controller", "scenario", "step_s", "stop_s", "start_s"))
     scenario_options, plant_parameters = o["scenario_options"], o["plant_parameters"]
@@ -234,10 +236,11 @@ def run_on(
         "design_parameters": params.as_dict(), "plant_parameters": plant_parameters or {},
         # result.csv keeps every record_every-th step; the metrics are of every step
         "record_every": o["record_every"],
+        "coupling": o["coupling"],  # the exchange order (cosim.coupling)
     }
     traj = simulate(plant, ctrl, sc, start_s, stop_s, step_s, plant_parameters,
                     record_every=o["record_every"], operating_point=operating_point,
-                    progress=progress)
+                    progress=progress, coupling=o["coupling"])
     metrics = traj.metrics
     checks = table_ii_checks(metrics, limits)
     if traj.status != "completed":

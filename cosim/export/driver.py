@@ -2,9 +2,11 @@
 master: `FmuController` offers what `cosim.master.simulate` uses of a DiscreteController, so the
 same loop runs the Python controller or the exported C one, and the two can be compared.
 
-Per communication point t_k: set the measured outputs, read V_coil and the estimates (direct
-feedthrough: they answer the inputs just set), then step the FMU to t_k + h, which takes its
-sample there with the inputs held, as DiscreteController.advance does.
+Per communication point t_k, coupled gauss-seidel: set the measured outputs, read V_coil and
+the estimates (direct feedthrough: they answer the inputs just set), then step the FMU to
+t_k + h, which takes its sample there with the inputs held, as DiscreteController.advance does.
+Coupled jacobi (cosim.coupling): read the outputs first, from the inputs held since the last
+point (at the start time, those set at initialization), then set the new inputs and step.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import numpy as np
 
 from cosim.errors import PlantError, SimulationError
 from cosim.export.controller import INPUTS, OUTPUTS
+from cosim.options import check
 
 
 class FmuController:
@@ -24,7 +27,8 @@ class FmuController:
     (gap_m, current_A, voltage_V), those of the FMU's own Go, Io and Vo parameters."""
 
     def __init__(self, path: str | Path, start_s: float, step_s: float, operating_point,
-                 n_estimates: int, name: str = "controller") -> None:
+                 n_estimates: int, name: str = "controller",
+                 coupling: str = "gauss-seidel") -> None:
         from fmpy import extract, read_model_description
 
         self.path = Path(path)
@@ -42,6 +46,7 @@ class FmuController:
         self._outputs = [by_name[n].valueReference for n in OUTPUTS][:1 + n_estimates]
         self._limited = by_name.get("limited_samples")
         self.name, self.step_s, self.start_s = name, step_s, start_s
+        self.coupling = check("coupling", coupling)
         self._op = operating_point
         self._n_estimates = n_estimates
         self._unzipdir = extract(str(self.path))
@@ -93,9 +98,13 @@ class FmuController:
         """u = V_coil - Vo for the deviation in `measured`; the FMU then steps one period."""
         x = self.measured
         op = self._op
-        self._call("setting the inputs", self._set, self._inputs,
-                   [op.gap_m + x[2], op.current_A + x[0], x[1]])
-        values = self._call("getting the outputs", self._get, self._outputs)
+        inputs = [op.gap_m + x[2], op.current_A + x[0], x[1]]
+        if self.coupling == "jacobi" and self._k > 0:
+            values = self._call("getting the outputs", self._get, self._outputs)
+            self._call("setting the inputs", self._set, self._inputs, inputs)
+        else:
+            self._call("setting the inputs", self._set, self._inputs, inputs)
+            values = self._call("getting the outputs", self._get, self._outputs)
         u = values[0] - op.voltage_V
         self.applied[0] = u
         self.applied[1:] = values[1:]
