@@ -29,7 +29,10 @@ COUPLINGS = ("gauss-seidel", "jacobi")
 class JacobiController:
     """A DiscreteController as a Jacobi master sees it: `advance` returns the output at this
     point from the state reached and the measurements held since the last point, then lets the
-    controller take its own step from the measurements written into `measured` now."""
+    controller take its own step from the measurements written into `measured` now.
+
+    `limited_steps` counts the controller's own limited steps, as the controller FMU's
+    limited_samples does; the voltage the plant receives is limited by the same rule."""
 
     def __init__(self, controller: DiscreteController) -> None:
         self._controller = controller
@@ -39,16 +42,18 @@ class JacobiController:
                                 np.hstack([c.Cd, c.Dd])])
         self.measured = np.zeros_like(c.measured)
         self.applied = np.zeros_like(c.applied)
-        self.limited_steps = 0
         self._held = False
 
     @property
     def n_estimates(self) -> int:
         return self._controller.n_estimates
 
+    @property
+    def limited_steps(self) -> int:
+        return self._controller.limited_steps
+
     def reset(self) -> None:
         self._controller.reset()
-        self.limited_steps = 0
         self._held = False
 
     def advance(self) -> float:
@@ -61,7 +66,6 @@ class JacobiController:
         limit = c.u_limit_V
         if limit is not None and abs(u) > limit:
             u = limit if u > 0 else -limit
-            self.limited_steps += 1
         self.applied[:] = out
         self.applied[0] = u
         c.measured[:] = self.measured

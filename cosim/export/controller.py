@@ -114,7 +114,7 @@ def controller_variables(controller: DiscreteController, op: OperatingPoint
         _parameter("h", "s", "sample period: the communication step the design is "
                    "discretised for", controller.step_s, min=POSITIVE),
     ]
-    for name, shape in _MATRICES.items():
+    for name in _MATRICES:
         for element, value in zip(names[name], matrices[name].reshape(-1), strict=True):
             table.append(_parameter(element, None, f"{controller.name}: {_MEANING[name]}",
                                     value))

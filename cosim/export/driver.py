@@ -16,22 +16,26 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.errors import PlantError, SimulationError
+from cosim.errors import ConfigError, PlantError, SimulationError
 from cosim.export.controller import INPUTS, OUTPUTS
 from cosim.options import check
+from cosim.plant.log import FmuLog
 
 
 class FmuController:
     """The controller FMU at `path` (FMI 2 or 3 Co-Simulation), stepped at `step_s` from
     `start_s`; the deviations the master writes into `measured` are about `operating_point`
-    (gap_m, current_A, voltage_V), those of the FMU's own Go, Io and Vo parameters."""
+    (gap_m, current_A, voltage_V), those of the FMU's own Go, Io and Vo parameters.
+    `parameters`: values set before initialization, by variable name (another design, say)."""
 
     def __init__(self, path: str | Path, start_s: float, step_s: float, operating_point,
                  n_estimates: int, name: str = "controller",
-                 coupling: str = "gauss-seidel") -> None:
+                 coupling: str = "gauss-seidel",
+                 parameters: dict[str, float] | None = None) -> None:
         from fmpy import extract, read_model_description
 
         self.path = Path(path)
+        self._fmu, self._unzipdir = None, None
         try:
             self._md = read_model_description(str(self.path))
         except Exception as e:  # fmpy raises bare Exceptions for a bad archive or XML
@@ -45,12 +49,19 @@ class FmuController:
         self._inputs = [by_name[n].valueReference for n in INPUTS]
         self._outputs = [by_name[n].valueReference for n in OUTPUTS][:1 + n_estimates]
         self._limited = by_name.get("limited_samples")
+        unknown = sorted(set(parameters or {}) - {v.name for v in self._md.modelVariables
+                                                   if v.causality == "parameter"})
+        if unknown:
+            raise ConfigError(f"{self.path.name} has no parameter {unknown[0]!r}")
+        self._parameters = [(by_name[n].valueReference, float(v))
+                            for n, v in (parameters or {}).items()]
         self.name, self.step_s, self.start_s = name, step_s, start_s
         self.coupling = check("coupling", coupling)
         self._op = operating_point
         self._n_estimates = n_estimates
         self._unzipdir = extract(str(self.path))
         self._fmu = None
+        self.log = FmuLog()
         self.measured = np.zeros(3)  # [i, z_dot, gap - Go], as DiscreteController's
         self.applied = np.zeros(1 + n_estimates)  # [u; d_hat]
         self.limited_steps = 0
@@ -64,9 +75,32 @@ class FmuController:
         try:
             return f(*args)
         except Exception as e:  # fmpy's FMICallException and friends: the FMU refused
-            raise SimulationError(f"{self.path.name}: {what} failed at t = "
-                                  f"{self.start_s + self.step_s * self._k:.6g} s ({e})",
-                                  self.start_s + self.step_s * self._k) from None
+            t_s = self.start_s + self.step_s * self._k
+            raise SimulationError(f"{self.path.name}: {what} failed at t = {t_s:.6g} s ({e})"
+                                  + self.log.quoted(), t_s) from None
+
+    def _fmi2_callbacks(self):
+        """FMI 2 callbacks of this instance's own, logging into self.log. Without FMPy's
+        logger proxy: the proxy keeps one logger for the whole process, which the next FMU to
+        install one replaces (and may free); this FMU passes its messages formatted already
+        (fmu/src/instance.c), so the message argument is the whole text."""
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
+
+        def logger(env, instance, status, category, message):  # FMI 2 signature
+            self.log.add(status, category, message)
+
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._callbacks = callbacks  # alive as long as the instance that calls them
+        return callbacks
 
     def reset(self) -> None:
         """A fresh instance, initialized at the start time (the zero controller state)."""
@@ -78,16 +112,24 @@ class FmuController:
         fmu = cls(guid=self._md.guid if cls is FMU2Slave else self._md.instantiationToken,
                   unzipDirectory=self._unzipdir,
                   modelIdentifier=self._md.coSimulation.modelIdentifier, instanceName=self.name)
-        fmu.instantiate()
+        self.log = FmuLog()
+        if cls is FMU2Slave:
+            fmu.instantiate(callbacks=self._fmi2_callbacks(), loggingOn=False)
+        else:
+            fmu.instantiate(loggingOn=False, logMessage=lambda env, status, category, message:
+                            self.log.add(status, category, message))
         self._fmu = fmu
+        self._set, self._get = ((fmu.setReal, fmu.getReal) if cls is FMU2Slave
+                                else (fmu.setFloat64, fmu.getFloat64))
+        if self._parameters:
+            vrs, values = zip(*self._parameters, strict=True)
+            self._call("setting the parameters", self._set, list(vrs), list(values))
         if cls is FMU2Slave:
             self._call("setupExperiment", fmu.setupExperiment, None, self.start_s)
             self._call("enterInitializationMode", fmu.enterInitializationMode)
-            self._set, self._get = fmu.setReal, fmu.getReal
         else:
             self._call("enterInitializationMode", fmu.enterInitializationMode, None,
                        self.start_s)
-            self._set, self._get = fmu.setFloat64, fmu.getFloat64
         self._call("exitInitializationMode", fmu.exitInitializationMode)
         self._k = 0
         self.limited_steps = 0
@@ -126,4 +168,5 @@ class FmuController:
 
     def __del__(self) -> None:
         self.close()
-        shutil.rmtree(getattr(self, "_unzipdir", ""), ignore_errors=True)
+        if self._unzipdir:
+            shutil.rmtree(self._unzipdir, ignore_errors=True)

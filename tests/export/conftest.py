@@ -1,0 +1,32 @@
+"""Controller FMUs for the export tests, built once per session by the project's builder: a
+DOBC whose voltage limit the track run reaches (so the limit is exercised), and an LQR-I (the
+same C source for another design)."""
+
+from __future__ import annotations
+
+import pytest
+
+from controllers import design_controller, paper_model
+from cosim.export.controller import build_controller_fmus
+from cosim.plant.roles import OperatingPoint
+from fmu.parameters import PAPER
+
+STEP_S = 1e-3
+LIMIT_V = 30.0  # below the DOBC's ~35 V peak in the track run: the limit applies
+OP = OperatingPoint(gap_m=PAPER.Go, current_A=PAPER.Io, voltage_V=PAPER.Vo)
+
+
+def design(name: str, u_limit_V: float | None = None):
+    return design_controller(name, paper_model(PAPER), STEP_S, u_limit_V=u_limit_V)
+
+
+@pytest.fixture(scope="session")
+def dobc_fmus(tmp_path_factory):
+    """The limited DOBC's FMUs (FMI 2 and 3), built with every warning an error."""
+    out = tmp_path_factory.mktemp("dobc")
+    return build_controller_fmus(design("dobc", LIMIT_V), OP, out, warnings_as_errors=True)
+
+
+@pytest.fixture(scope="session")
+def lqri_fmus(tmp_path_factory):
+    return build_controller_fmus(design("lqri"), OP, tmp_path_factory.mktemp("lqri"))
