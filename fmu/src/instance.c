@@ -145,10 +145,12 @@ Status exitInitializationMode(ModelInstance *instance) {
         instance->state = ModelError;
         return Error;
     }
-#endif
-    instance->state = instance->type == ModelExchange ? EventMode : StepMode;
     logEvent(instance, "initialized: I = %g A, Z_dot = %g m/s, G = %g m", instance->data.I,
              instance->data.Z_dot, instance->data.G);
+#else
+    logEvent(instance, "initialized at t = %g s", instance->time);
+#endif
+    instance->state = instance->type == ModelExchange ? EventMode : StepMode;
     if (HAS_EVENTS && instance->type == ModelExchange) {
         instance->eventIterationPending = true; /* the importer runs the initial event iteration */
     } else if (HAS_EVENTS) {
