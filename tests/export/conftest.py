@@ -30,3 +30,13 @@ def dobc_fmus(tmp_path_factory):
 @pytest.fixture(scope="session")
 def lqri_fmus(tmp_path_factory):
     return build_controller_fmus(design("lqri"), OP, tmp_path_factory.mktemp("lqri"))
+
+
+@pytest.fixture(scope="session")
+def load_scenario_fmus(tmp_path_factory):
+    """The load scenario (the track's gradient entry and the load ramp) as FMUs."""
+    from cosim.export.scenario import build_scenario_fmus
+    from cosim.scenarios import make_scenario
+
+    return build_scenario_fmus(make_scenario("load", nominal_mass_kg=PAPER.Ms),
+                               tmp_path_factory.mktemp("scenario"), warnings_as_errors=True)
