@@ -1,0 +1,81 @@
+"""The closed loop as an FMPy container FMU: FMPy's own C master (fmpy.container_fmu) steps
+the three exported FMUs, so the loop runs outside the project's Python master (tests, the
+benchmark and the README's table of masters). The container exposes the plant's measured
+outputs and the controller's and the scenario's outputs; its step is the controller's h.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import uuid
+from pathlib import Path
+
+from cosim.export.system import COMPONENTS, CONNECTIONS
+
+# what the container shows, by component and variable (the project's columns follow from these)
+EXPOSED = (("plant", "G"), ("plant", "I"), ("plant", "Z_dot"), ("controller", "V_coil"),
+           ("controller", "d_hat[1]"), ("controller", "d_hat[2]"), ("controller", "d_hat[3]"),
+           ("scenario", "zt_dot"), ("scenario", "M"))
+
+
+def container_name(component: str, variable: str) -> str:
+    return f"{component}.{variable}"
+
+
+def build_container(fmus: dict[str, Path], out: Path, step_s: float, stop_s: float,
+                    parallel: bool = False) -> Path:
+    """The container FMU (FMI 2.0 Co-Simulation) of the plant, controller and scenario FMUs
+    (`fmus` by component name) at `out`. parallel: FMPy's parallelDoStep."""
+    from fmpy import read_model_description
+    from fmpy.container_fmu.cli import create_container_fmu
+    from fmpy.container_fmu.config import Component, Configuration, Connection
+    from fmpy.model_description import (
+        CoSimulation,
+        DefaultExperiment,
+        ModelDescription,
+        ModelVariable,
+        Unknown,
+    )
+
+    components, variables = {}, {}
+    for name in COMPONENTS:
+        md = read_model_description(str(fmus[name]))
+        components[name] = Component(name=name, filename=Path(fmus[name]),
+                                     modelDescription=md)
+        variables[name] = {v.name: v for v in md.modelVariables}
+    connections = [Connection(components[a], [variables[a][ca]], components[b],
+                              [variables[b][cb]]) for a, ca, b, cb in CONNECTIONS]
+    exposed, mappings = [], {}
+    for component, name in EXPOSED:
+        inner = variables[component][name]
+        v = ModelVariable(type="Real", variability="continuous", causality="output",
+                          initial="calculated", name=container_name(component, name),
+                          unit=None)
+        exposed.append(v)
+        mappings[v] = [(components[component], inner)]
+    md = ModelDescription(
+        fmiVersion="2.0", modelName="closed_loop",
+        instantiationToken="{" + str(uuid.uuid4()) + "}",
+        defaultExperiment=DefaultExperiment(startTime="0", stopTime=repr(stop_s),
+                                            stepSize=repr(step_s)),
+        coSimulation=CoSimulation(modelIdentifier="container_fmu",
+                                  fixedInternalStepSize=step_s,
+                                  canHandleVariableCommunicationStepSize=True),
+        modelVariables=[ModelVariable(type="Real", variability="continuous",
+                                      causality="independent", name="time"), *exposed])
+    md.guid = md.instantiationToken
+    for v in exposed:
+        md.outputs.append(Unknown(variable=v))
+        md.initialUnknowns.append(Unknown(variable=v))
+    configuration = Configuration(parallelDoStep=parallel, modelDescription=md,
+                                  components=list(components.values()),
+                                  connections=connections, variableMappings=mappings)
+    out = Path(out)
+    build = Path(tempfile.mkdtemp(prefix=".container-", dir=out.parent))
+    try:
+        out.unlink(missing_ok=True)
+        create_container_fmu(configuration, build, out)
+    finally:
+        shutil.rmtree(build, ignore_errors=True)
+    return out

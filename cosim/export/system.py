@@ -1,0 +1,164 @@
+"""The closed loop as an SSP 1.0 archive: SystemStructure.ssd with the plant, the controller and
+the scenario and their connections (by the shared variable names, no map), the three FMUs
+(FMI 2.0 Co-Simulation, which every SSP 1.0 tool reads) under resources/, a parameter set
+resources/closed_loop.ssv with the design's and the scenario's numbers, and the default
+experiment. The FMUs carry the same numbers as start values, so a tool that ignores the
+parameter binding runs the same system. The communication step is the controller's parameter
+h (SSP 1.0's DefaultExperiment has no step size); an annotation names it too.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+from controllers.discrete import DiscreteController
+from cosim.errors import OutputError
+from cosim.export.controller import INPUTS as CONTROLLER_INPUTS
+from cosim.export.controller import build_controller_fmus, controller_variables
+from cosim.export.scenario import build_scenario_fmus, scenario_variables
+from cosim.plant.roles import OperatingPoint
+from cosim.scenarios import Scenario
+
+SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
+SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
+SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+ANNOTATION_TYPE = "org.maglev-cosim.experiment"
+PARAMETER_SET = "resources/closed_loop.ssv"
+# the components and the files they come from, in the order a master steps them
+COMPONENTS = {"scenario": "MaglevScenario.fmu", "controller": "MaglevController.fmu",
+              "plant": "MaglevSuspension.fmu"}
+# (start element, start connector, end element, end connector): the loop, by shared names
+CONNECTIONS = (
+    ("scenario", "zt_dot", "plant", "zt_dot"),
+    ("scenario", "M", "plant", "M"),
+    *(("plant", name, "controller", name) for name in CONTROLLER_INPUTS),
+    ("controller", "V_coil", "plant", "V_coil"),
+)
+# the system's own outputs, the loop's signals for a master to record: (component, connector)
+SYSTEM_OUTPUTS = (("plant", "G"), ("plant", "I"), ("plant", "Z_dot"), ("controller", "V_coil"),
+                  ("controller", "d_hat[1]"), ("controller", "d_hat[2]"),
+                  ("controller", "d_hat[3]"), ("scenario", "zt_dot"), ("scenario", "M"))
+_PLANT_CONNECTORS = (("V_coil", "input", "V"), ("zt_dot", "input", "m/s"),
+                     ("M", "input", "kg"), ("G", "output", "m"), ("I", "output", "A"),
+                     ("Z_dot", "output", "m/s"))
+
+for _prefix, _uri in (("ssd", SSD), ("ssc", SSC), ("ssv", SSV)):
+    ET.register_namespace(_prefix, _uri)
+
+
+def _connectors(parent: ET.Element, connectors) -> None:
+    element = ET.SubElement(parent, f"{{{SSD}}}Connectors")
+    for name, kind, unit in connectors:
+        c = ET.SubElement(element, f"{{{SSD}}}Connector", name=name, kind=kind)
+        ET.SubElement(c, f"{{{SSC}}}Real", {"unit": unit} if unit else {})
+
+
+def _interface(variables) -> list[tuple[str, str, str | None]]:
+    return [(v.name, v.causality, v.unit) for v in variables
+            if v.causality in ("input", "output", "parameter")]
+
+
+def _units(root: ET.Element, used: set[str]) -> None:
+    from fmu.variables import UNITS
+
+    units = ET.SubElement(root, f"{{{SSD}}}Units")
+    for name in sorted(used):
+        unit = ET.SubElement(units, f"{{{SSC}}}Unit", name=name)
+        ET.SubElement(unit, f"{{{SSC}}}BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
+
+
+def system_structure(controller: DiscreteController, op: OperatingPoint, scenario: Scenario,
+                     start_s: float, stop_s: float) -> ET.Element:
+    """SystemStructure.ssd of the closed loop."""
+    interfaces = {"scenario": _interface(scenario_variables(scenario)),
+                  "controller": _interface(controller_variables(controller, op)),
+                  "plant": list(_PLANT_CONNECTORS)}
+    root = ET.Element(f"{{{SSD}}}SystemStructureDescription", version="1.0",
+                      name="closed_loop", generationTool="maglev-cosim (cosim/export/system.py)")
+    system = ET.SubElement(root, f"{{{SSD}}}System", name="closed_loop",
+                           description=f"the {controller.name} controller, the "
+                           f"{scenario.name} scenario and the maglev plant")
+    units = {(name, v[0]): v[2] for name, connectors in interfaces.items() for v in connectors}
+    _connectors(system, [(f"{c}.{v}", "output", units[c, v]) for c, v in SYSTEM_OUTPUTS])
+    bindings = ET.SubElement(system, f"{{{SSD}}}ParameterBindings")
+    ET.SubElement(bindings, f"{{{SSD}}}ParameterBinding", source=PARAMETER_SET)
+    elements = ET.SubElement(system, f"{{{SSD}}}Elements")
+    for name, fmu in COMPONENTS.items():
+        component = ET.SubElement(elements, f"{{{SSD}}}Component", name=name,
+                                  type="application/x-fmu-sharedlibrary",
+                                  source=f"resources/{fmu}")
+        _connectors(component, interfaces[name])
+    connections = ET.SubElement(system, f"{{{SSD}}}Connections")
+    for a, ca, b, cb in CONNECTIONS:
+        ET.SubElement(connections, f"{{{SSD}}}Connection", startElement=a, startConnector=ca,
+                      endElement=b, endConnector=cb)
+    for c, v in SYSTEM_OUTPUTS:  # no end element: the system's own connector
+        ET.SubElement(connections, f"{{{SSD}}}Connection", startElement=c, startConnector=v,
+                      endConnector=f"{c}.{v}")
+    _units(root, {unit for connectors in interfaces.values() for _, _, unit in connectors
+                  if unit})
+    experiment = ET.SubElement(root, f"{{{SSD}}}DefaultExperiment", startTime=repr(start_s),
+                               stopTime=repr(stop_s))
+    annotations = ET.SubElement(experiment, f"{{{SSD}}}Annotations")
+    annotation = ET.SubElement(annotations, f"{{{SSC}}}Annotation", type=ANNOTATION_TYPE)
+    ET.SubElement(annotation, "Experiment", stepSize=repr(controller.step_s),
+                  coupling="gauss-seidel")
+    return root
+
+
+def parameter_values(controller: DiscreteController, op: OperatingPoint,
+                     scenario: Scenario) -> ET.Element:
+    """closed_loop.ssv: every parameter of the controller and the scenario, by component."""
+    root = ET.Element(f"{{{SSV}}}ParameterSet", version="1.0", name="closed_loop")
+    parameters = ET.SubElement(root, f"{{{SSV}}}Parameters")
+    for component, variables in (("controller", controller_variables(controller, op)),
+                                 ("scenario", scenario_variables(scenario))):
+        for v in variables:
+            if v.causality == "parameter":
+                p = ET.SubElement(parameters, f"{{{SSV}}}Parameter", name=f"{component}.{v.name}")
+                ET.SubElement(p, f"{{{SSV}}}Real", {"value": repr(float(v.start)),
+                                                    **({"unit": v.unit} if v.unit else {})})
+    return root
+
+
+def _xml(element: ET.Element) -> bytes:
+    ET.indent(element)
+    return ET.tostring(element, encoding="UTF-8", xml_declaration=True)
+
+
+def export_system(controller: DiscreteController, op: OperatingPoint, scenario: Scenario,
+                  plant_fmu: Path, out: Path, start_s: float, stop_s: float) -> Path:
+    """Write the closed loop as an SSP archive at `out` (written beside it, then renamed into
+    place: never a half-written archive)."""
+    out = Path(out)
+    if out.is_dir():
+        raise OutputError(f"--out {out} is a folder: give the archive's file name, "
+                          "e.g. closed_loop.ssp")
+    if not out.parent.is_dir():
+        raise OutputError(f"--out {out}: the folder {out.parent} does not exist")
+    with tempfile.TemporaryDirectory(prefix="maglev-ssp-") as tmp:
+        controllers = build_controller_fmus(controller, op, Path(tmp) / "controller")
+        scenarios = build_scenario_fmus(scenario, Path(tmp) / "scenario")
+        files = {"plant": Path(plant_fmu), "controller": controllers.fmi2,
+                 "scenario": scenarios.fmi2}
+        partial = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+        try:
+            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
+                z.writestr("SystemStructure.ssd",
+                           _xml(system_structure(controller, op, scenario, start_s, stop_s)))
+                z.writestr(PARAMETER_SET, _xml(parameter_values(controller, op, scenario)))
+                for name, fmu in COMPONENTS.items():
+                    z.write(files[name], f"resources/{fmu}")
+            partial.replace(out)
+        except OSError as e:
+            partial.unlink(missing_ok=True)
+            raise OutputError(f"cannot write {out}: {e.strerror or e}") from None
+    return out
+
+
+__all__ = ["COMPONENTS", "CONNECTIONS", "export_system", "parameter_values",
+           "system_structure"]
