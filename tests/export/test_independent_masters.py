@@ -1,0 +1,130 @@
+"""The exported closed loop run by masters the project did not write, against the project's
+master with the matching coupling, by the regression suite's strict comparator and tolerances:
+
+- FMPy's container FMU (a C master; components stepped in turn: gauss-seidel);
+- fmu-manipulation-toolbox's fmucontainer, built from the SSP archive (a C master; every
+  component steps from the last exchanged values: jacobi);
+- fmpy.ssp.simulate_ssp, which starts every connector at 0 instead of its start value and so
+  sets the plant's mass to 0 kg at the first step, which the plant refuses.
+
+Each runs in a child process, as another tool would (and apart from this process's FMU
+loggers)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy.ssp.ssd import read_ssd, read_ssv
+
+from cosim.export.container import build_container
+from cosim.export.system import CONNECTIONS, PARAMETER_SET, export_system
+from cosim.master import simulate
+from cosim.regress.compare import Span, compare_strict
+from cosim.regress.tolerances import CLOSED_LOOP
+from cosim.run import open_plant
+from cosim.scenarios import make_scenario
+from fmu.parameters import PAPER
+from tests.export.conftest import LIMIT_V, OP, STEP_S, design
+
+ROOT = Path(__file__).resolve().parents[2]
+STOP_S = 1.0
+SIGNALS = {"plant.G": "gap", "plant.I": "current", "plant.Z_dot": "velocity",
+           "controller.V_coil": "voltage", "controller.d_hat[1]": "d_hat_1",
+           "controller.d_hat[2]": "d_hat_2", "controller.d_hat[3]": "d_hat_3",
+           "scenario.zt_dot": "rail_velocity", "scenario.M": "mass"}
+
+
+def _scenario():
+    return make_scenario("load", nominal_mass_kg=PAPER.Ms)
+
+
+def _project(coupling: str) -> np.ndarray:
+    """The project's run of the same loop (Python controller), as a structured array."""
+    with open_plant() as plant:
+        traj = simulate(plant, design("dobc", LIMIT_V), _scenario(), 0.0, STOP_S, STEP_S,
+                        coupling=coupling)
+    assert traj.status == "completed"
+    names = ("time", *SIGNALS.values())
+    return np.rec.fromarrays([traj[n] for n in names], names=names)
+
+
+def _simulate_in_child(fmu: Path, out: Path) -> np.ndarray:
+    """fmpy.simulate_fmu on the container, in a child process; the result as the project's
+    columns."""
+    code = (f"import numpy as np; from fmpy import simulate_fmu; "
+            f"r = simulate_fmu({str(fmu)!r}, stop_time={STOP_S}, step_size={STEP_S}, "
+            f"output_interval={STEP_S}); np.save({str(out)!r}, r)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    r = np.load(out)
+    names = ("time", *SIGNALS.values())
+    return np.rec.fromarrays([r["time"], *(r[k] for k in SIGNALS)], names=names)
+
+
+def _agree(result: np.ndarray, reference: np.ndarray) -> None:
+    comparison = compare_strict(result, reference, CLOSED_LOOP, Span(0.0, STOP_S, STEP_S))
+    assert comparison.passed, comparison.summary()
+
+
+@pytest.fixture(scope="module")
+def ssp(tmp_path_factory, fmus) -> Path:
+    out = tmp_path_factory.mktemp("ssp") / "closed_loop.ssp"
+    return export_system(design("dobc", LIMIT_V), OP, _scenario(), fmus.fmi2, out, 0.0, STOP_S)
+
+
+def test_the_archive_is_ssp_1_0_with_the_loop_and_its_parameters(ssp):
+    ssd = read_ssd(str(ssp))  # validates SystemStructure.ssd against the SSP 1.0 schema
+    assert [e.name for e in ssd.system.elements] == ["scenario", "controller", "plant"]
+    loop = {(c.startElement, c.startConnector, c.endElement, c.endConnector)
+            for c in ssd.system.connections if c.endElement}
+    assert loop == set(CONNECTIONS)
+    parameters = {p.name: float(p.value) for p in read_ssv(str(ssp), PARAMETER_SET).parameters}
+    controller = design("dobc", LIMIT_V)
+    assert parameters["controller.Ac[1,2]"] == controller.Ac[0, 1]
+    assert parameters["controller.u_limit"] == LIMIT_V
+    assert parameters["scenario.mass_end_kg"] == _scenario().load.mass_end_kg
+    with zipfile.ZipFile(ssp) as z:
+        assert {"resources/MaglevSuspension.fmu", "resources/MaglevController.fmu",
+                "resources/MaglevScenario.fmu"} <= set(z.namelist())
+
+
+def test_fmpy_container_agrees_with_gauss_seidel(tmp_path, fmus, dobc_fmus,
+                                                 load_scenario_fmus):
+    # FMI 3 components: FMPy 0.3.32 writes an FMI 2 connection's type as "Real", which its
+    # container binary refuses (it expects "Float64")
+    container = build_container({"plant": fmus.fmi3, "controller": dobc_fmus.fmi3,
+                                 "scenario": load_scenario_fmus.fmi3},
+                                tmp_path / "container.fmu", STEP_S, STOP_S)
+    result = _simulate_in_child(container, tmp_path / "result.npy")
+    _agree(result, _project("gauss-seidel"))
+    assert np.max(np.abs(result["gap"] - _project("jacobi")["gap"])) > 1e-6  # not jacobi
+
+
+def test_fmucontainer_from_the_ssp_agrees_with_jacobi(tmp_path, ssp):
+    tool = Path(sys.executable).with_name("fmucontainer")
+    work = tmp_path / "fmucontainer"
+    work.mkdir()
+    (work / "closed_loop.ssp").write_bytes(ssp.read_bytes())
+    done = subprocess.run([str(tool), "-container", f"closed_loop.ssp:{STEP_S}",
+                           "-fmu-directory", str(work)], capture_output=True, text=True,
+                          cwd=work, timeout=300)
+    assert done.returncode == 0 and (work / "closed_loop.fmu").is_file(), done.stderr
+    result = _simulate_in_child(work / "closed_loop.fmu", tmp_path / "result.npy")
+    _agree(result, _project("jacobi"))
+
+
+def test_fmpy_ssp_starts_connectors_at_zero_and_the_plant_refuses(ssp):
+    code = (f"from fmpy.ssp.simulation import simulate_ssp; "
+            f"simulate_ssp({str(ssp)!r}, stop_time={STOP_S}, step_size={STEP_S})")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode != 0
+    assert "M = 0 kg is out of bounds" in done.stdout + done.stderr
+
