@@ -269,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     commands = {"run": _run, "reproduce": _reproduce, "check-plant": _check_plant,
                 "regress": regress_cli.command, "sweep": sweep_cli.command,
-                "build-fmu": _build_fmu, "export-controller": export_cli.command}
+                "build-fmu": _build_fmu, **export_cli.COMMANDS}
     try:
         return commands[args.command](args)
     except (CosimError, FmuBuildError) as e:

@@ -1,6 +1,7 @@
-"""`maglev-cosim export-controller`: the discrete controller as FMI 2.0 and 3.0 FMUs.
+"""`maglev-cosim export-controller` (the discrete controller as FMI 2.0 and 3.0 FMUs) and
+`maglev-cosim export-system` (the closed loop as an SSP 1.0 archive).
 
-cosim/cli.py wires it in with `add_parser(subparsers)` and dispatches to `command(args)`.
+cosim/cli.py wires them in with `add_parser(subparsers)` and dispatches to `COMMANDS`.
 """
 
 from __future__ import annotations
@@ -11,25 +12,22 @@ from pathlib import Path
 import numpy as np
 
 from controllers import CONTROLLERS, design_controller, paper_model
+from controllers.discrete import DiscreteController
 from cosim.arguments import number
 from cosim.errors import ConfigError, OutputError
 from cosim.metrics import table_ii_limits
-from cosim.options import check
+from cosim.options import apply, check, scenario_rule
 from cosim.plant.roles import OperatingPoint
 from fmu.parameters import PAPER
+
+OPERATING_POINT = OperatingPoint(gap_m=PAPER.Go, current_A=PAPER.Io, voltage_V=PAPER.Vo)
 
 # export-controller's options by argparse dest → cosim.options name, checked by `run`'s rules
 _OPTIONS = {"step": "step_s", "observer_gain": "observer_gain",
             "integral_weight": "integral_weight"}
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Add the `export-controller` sub-command to an argparse subparsers object."""
-    p = subparsers.add_parser(
-        "export-controller", help="the controller as FMI 2.0 and 3.0 FMUs (for another tool)",
-        description="Write MaglevController.fmu (FMI 2.0) and MaglevController_fmi3.fmu "
-        "(FMI 3.0), Co-Simulation and Model Exchange, of the discrete controller designed as "
-        "`run` designs it (the paper's plant, Table I); the design is in the FMUs' parameters.")
+def _design_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", choices=CONTROLLERS, default="dobc",
                    help="the paper's composite DOBC, or a baseline (default dobc)")
     p.add_argument("--step", type=number(float), default=1e-3, metavar="S",
@@ -42,24 +40,43 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--integral-weight", type=number(float), metavar="Q",
                    help="LQR-I weight on the gap integral (default: matches the DOBC loop's "
                    "slowest pole)")
+
+
+def add_parser(subparsers) -> None:
+    """Add the `export-controller` and `export-system` sub-commands."""
+    from cosim.cli import _add_scenario_options  # the scenario options of `run`
+
+    p = subparsers.add_parser(
+        "export-controller", help="the controller as FMI 2.0 and 3.0 FMUs (for another tool)",
+        description="Write MaglevController.fmu (FMI 2.0) and MaglevController_fmi3.fmu "
+        "(FMI 3.0), Co-Simulation and Model Exchange, of the discrete controller designed as "
+        "`run` designs it (the paper's plant, Table I); the design is in the FMUs' parameters.")
+    _design_options(p)
     p.add_argument("--out", type=Path, required=True, metavar="DIR",
                    help="folder for the two FMUs (made if missing; FMUs there are replaced)")
-    p.set_defaults(command="export-controller")
-    return p
+    s = subparsers.add_parser(
+        "export-system", help="the closed loop as an SSP 1.0 archive (for another tool)",
+        description="Write the plant, the controller and the scenario as FMI 2.0 FMUs with "
+        "their connections, parameter set and default experiment into one SSP 1.0 archive.")
+    _design_options(s)
+    s.add_argument("--scenario", choices=("track", "load", "none"), default="track",
+                   help="disturbance scenario, docs/model.md (default track; the random "
+                   "track is not exported)")
+    s.add_argument("--stop", type=number(float), default=5.0, metavar="T",
+                   help="stop time of the default experiment [s] (default 5)")
+    s.add_argument("--out", type=Path, required=True, metavar="FILE.ssp",
+                   help="the archive to write (replaced if there)")
+    _add_scenario_options(s)
 
 
-def command(args: argparse.Namespace) -> int:
-    """Design the controller and build its FMUs into --out."""
-    from cosim.export.controller import build_controller_fmus
-
+def _designed(args: argparse.Namespace) -> DiscreteController:
+    """The controller `run` would design with these options (the paper's plant)."""
     options = {name: check(name, getattr(args, dest), label=f"--{dest.replace('_', '-')}")
                for dest, name in _OPTIONS.items()}
-    if args.out.exists() and not args.out.is_dir():
-        raise OutputError(f"--out {args.out} is a file: give a folder for the FMUs")
     limit = table_ii_limits(PAPER.Go, PAPER.Io, PAPER.Rc)["peak_u_coil_V"]
     try:
         with np.errstate(all="ignore"):  # an overflow shows in the gains (padded() checks)
-            controller = design_controller(
+            return design_controller(
                 args.controller, paper_model(PAPER), options["step_s"],
                 u_limit_V=limit if args.voltage_limit else None,
                 observer_gain=options["observer_gain"],
@@ -67,7 +84,38 @@ def command(args: argparse.Namespace) -> int:
     except ValueError as e:  # the design's own refusals, and numpy's LinAlgError
         raise ConfigError(f"cannot design the {args.controller} controller: "
                           f"{str(e).rstrip('.')}; choose options nearer the defaults") from None
-    op = OperatingPoint(gap_m=PAPER.Go, current_A=PAPER.Io, voltage_V=PAPER.Vo)
-    paths = build_controller_fmus(controller, op, args.out)
+
+
+def export_controller(args: argparse.Namespace) -> int:
+    """Design the controller and build its FMUs into --out."""
+    from cosim.export.controller import build_controller_fmus
+
+    if args.out.exists() and not args.out.is_dir():
+        raise OutputError(f"--out {args.out} is a file: give a folder for the FMUs")
+    paths = build_controller_fmus(_designed(args), OPERATING_POINT, args.out)
     print(f"wrote {paths.fmi2}\nwrote {paths.fmi3}")
     return 0
+
+
+def export_system_command(args: argparse.Namespace) -> int:
+    """Design the controller, make the scenario and write the SSP archive."""
+    from cosim.cli import _scenario_options
+    from cosim.export.system import export_system
+    from cosim.master import grid_size
+    from cosim.scenarios import make_scenario
+    from fmu import ensure_fmus
+
+    stop_s = check("stop_s", args.stop, label="--stop")
+    grid_size(0.0, stop_s, check("step_s", args.step, label="--step"))
+    options = _scenario_options(args)
+    for name, value in options.items():  # by `run`'s rules, naming the flag
+        apply(scenario_rule(name), value, f"--{name.replace('_', '-')}")
+    scenario = make_scenario(args.scenario, nominal_mass_kg=PAPER.Ms, **options)
+    controller = _designed(args)
+    out = export_system(controller, OPERATING_POINT, scenario, ensure_fmus().fmi2, args.out,
+                        0.0, stop_s)
+    print(f"wrote {out}")
+    return 0
+
+
+COMMANDS = {"export-controller": export_controller, "export-system": export_system_command}
