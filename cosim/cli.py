@@ -95,6 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     run = sub.add_parser("run", help="one closed-loop co-simulation, written to a folder")
+    run.add_argument("--system", type=Path, metavar="FILE.ssp",
+                     help="run the SSP archive that export-system wrote (its plant, controller "
+                     "and scenario FMUs and parameter set; --stop, --coupling, --record-every "
+                     "and the output options apply)")
     run.add_argument("--plant", type=Path, help="plant FMU (default: the project's own, FMI 2)")
     run.add_argument("--plant-map", type=Path, metavar="MAP",
                      help="TOML plant map for an FMU with other names, units or conventions "
@@ -171,14 +175,16 @@ def _run(args: argparse.Namespace) -> int:
     _check_run_arguments(args)
     if args.stop <= args.start:
         raise ConfigError(f"--stop {args.stop} must be after --start {args.start}")
-    out = args.out or Path("results") / f"run-{args.scenario}-{args.controller}"
+    out = args.out or Path("results") / (f"run-{args.system.stem}" if args.system else
+                                          f"run-{args.scenario}-{args.controller}")
     write_error: OutputError | None = None
     interrupted_writing = False
     # claimed before simulating: a folder in use or unwritable fails now, not after the run
     with RunFolder(out) as folder:
         progress = terminal_progress(args.start, args.stop, args.step)
         try:
-            result = run(plant=args.plant, plant_map=args.plant_map, interface=args.interface,
+            result = export_cli.run_system(args, progress) if args.system else run(
+                         plant=args.plant, plant_map=args.plant_map, interface=args.interface,
                          controller=args.controller, scenario=args.scenario, step_s=args.step,
                          start_s=args.start, stop_s=args.stop,
                          rtol=args.rtol, voltage_limit=args.voltage_limit,

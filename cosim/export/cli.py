@@ -118,4 +118,13 @@ def export_system_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_system(args: argparse.Namespace, progress):
+    """`run --system`: the archive in the project's master, with run's --stop, --coupling and
+    --record-every."""
+    from cosim.export.system_run import run_system as run_archive
+
+    return run_archive(args.system, args.stop, coupling=args.coupling,
+                       record_every=args.record_every, progress=progress)
+
+
 COMMANDS = {"export-controller": export_controller, "export-system": export_system_command}

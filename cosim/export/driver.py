@@ -22,6 +22,30 @@ from cosim.options import check
 from cosim.plant.log import FmuLog
 
 
+def fmi2_callbacks(log: FmuLog):
+    """FMI 2 callbacks of an instance's own, logging into `log`. Without FMPy's logger proxy:
+    the proxy keeps one logger for the whole process, which the next FMU to install one
+    replaces (and may free); the project's FMUs pass their messages formatted already
+    (fmu/src/instance.c), so the message argument is the whole text. Keep the result alive as
+    long as the instance that calls it."""
+    from fmpy import calloc, free
+    from fmpy.fmi2 import (
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+    )
+
+    def logger(env, instance, status, category, message):  # FMI 2 signature
+        log.add(status, category, message)
+
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    return callbacks
+
+
 class FmuController:
     """The controller FMU at `path` (FMI 2 or 3 Co-Simulation), stepped at `step_s` from
     `start_s`; the deviations the master writes into `measured` are about `operating_point`
@@ -79,29 +103,6 @@ class FmuController:
             raise SimulationError(f"{self.path.name}: {what} failed at t = {t_s:.6g} s ({e})"
                                   + self.log.quoted(), t_s) from None
 
-    def _fmi2_callbacks(self):
-        """FMI 2 callbacks of this instance's own, logging into self.log. Without FMPy's
-        logger proxy: the proxy keeps one logger for the whole process, which the next FMU to
-        install one replaces (and may free); this FMU passes its messages formatted already
-        (fmu/src/instance.c), so the message argument is the whole text."""
-        from fmpy import calloc, free
-        from fmpy.fmi2 import (
-            fmi2CallbackAllocateMemoryTYPE,
-            fmi2CallbackFreeMemoryTYPE,
-            fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
-        )
-
-        def logger(env, instance, status, category, message):  # FMI 2 signature
-            self.log.add(status, category, message)
-
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self._callbacks = callbacks  # alive as long as the instance that calls them
-        return callbacks
-
     def reset(self) -> None:
         """A fresh instance, initialized at the start time (the zero controller state)."""
         from fmpy.fmi2 import FMU2Slave
@@ -114,7 +115,8 @@ class FmuController:
                   modelIdentifier=self._md.coSimulation.modelIdentifier, instanceName=self.name)
         self.log = FmuLog()
         if cls is FMU2Slave:
-            fmu.instantiate(callbacks=self._fmi2_callbacks(), loggingOn=False)
+            self._callbacks = fmi2_callbacks(self.log)  # alive as long as the instance
+            fmu.instantiate(callbacks=self._callbacks, loggingOn=False)
         else:
             fmu.instantiate(loggingOn=False, logMessage=lambda env, status, category, message:
                             self.log.add(status, category, message))
@@ -165,6 +167,12 @@ class FmuController:
             except Exception:  # noqa: S110 - an instance in error cannot terminate; free it
                 pass
             fmu.freeInstance()
+
+    def __enter__(self) -> FmuController:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     def __del__(self) -> None:
         self.close()

@@ -32,11 +32,29 @@ def lqri_fmus(tmp_path_factory):
     return build_controller_fmus(design("lqri"), OP, tmp_path_factory.mktemp("lqri"))
 
 
+SYSTEM_STOP_S = 1.0  # the exported closed loop's default experiment
+
+
+def load_scenario():
+    from cosim.scenarios import make_scenario
+
+    return make_scenario("load", nominal_mass_kg=PAPER.Ms)
+
+
+@pytest.fixture(scope="session")
+def ssp(tmp_path_factory, fmus):
+    """The limited DOBC on the load scenario as an SSP archive (export-system's)."""
+    from cosim.export.system import export_system
+
+    out = tmp_path_factory.mktemp("ssp") / "closed_loop.ssp"
+    return export_system(design("dobc", LIMIT_V), OP, load_scenario(), fmus.fmi2, out, 0.0,
+                         SYSTEM_STOP_S)
+
+
 @pytest.fixture(scope="session")
 def load_scenario_fmus(tmp_path_factory):
     """The load scenario (the track's gradient entry and the load ramp) as FMUs."""
     from cosim.export.scenario import build_scenario_fmus
-    from cosim.scenarios import make_scenario
 
-    return build_scenario_fmus(make_scenario("load", nominal_mass_kg=PAPER.Ms),
-                               tmp_path_factory.mktemp("scenario"), warnings_as_errors=True)
+    return build_scenario_fmus(load_scenario(), tmp_path_factory.mktemp("scenario"),
+                               warnings_as_errors=True)

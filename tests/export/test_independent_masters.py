@@ -19,35 +19,28 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
-import pytest
 from fmpy.ssp.ssd import read_ssd, read_ssv
 
 from cosim.export.container import build_container
-from cosim.export.system import CONNECTIONS, PARAMETER_SET, export_system
+from cosim.export.system import CONNECTIONS, PARAMETER_SET
 from cosim.master import simulate
 from cosim.regress.compare import Span, compare_strict
 from cosim.regress.tolerances import CLOSED_LOOP
 from cosim.run import open_plant
-from cosim.scenarios import make_scenario
-from fmu.parameters import PAPER
-from tests.export.conftest import LIMIT_V, OP, STEP_S, design
+from tests.export.conftest import LIMIT_V, STEP_S, SYSTEM_STOP_S, design, load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
-STOP_S = 1.0
+STOP_S = SYSTEM_STOP_S
 SIGNALS = {"plant.G": "gap", "plant.I": "current", "plant.Z_dot": "velocity",
            "controller.V_coil": "voltage", "controller.d_hat[1]": "d_hat_1",
            "controller.d_hat[2]": "d_hat_2", "controller.d_hat[3]": "d_hat_3",
            "scenario.zt_dot": "rail_velocity", "scenario.M": "mass"}
 
 
-def _scenario():
-    return make_scenario("load", nominal_mass_kg=PAPER.Ms)
-
-
 def _project(coupling: str) -> np.ndarray:
     """The project's run of the same loop (Python controller), as a structured array."""
     with open_plant() as plant:
-        traj = simulate(plant, design("dobc", LIMIT_V), _scenario(), 0.0, STOP_S, STEP_S,
+        traj = simulate(plant, design("dobc", LIMIT_V), load_scenario(), 0.0, STOP_S, STEP_S,
                         coupling=coupling)
     assert traj.status == "completed"
     names = ("time", *SIGNALS.values())
@@ -73,12 +66,6 @@ def _agree(result: np.ndarray, reference: np.ndarray) -> None:
     assert comparison.passed, comparison.summary()
 
 
-@pytest.fixture(scope="module")
-def ssp(tmp_path_factory, fmus) -> Path:
-    out = tmp_path_factory.mktemp("ssp") / "closed_loop.ssp"
-    return export_system(design("dobc", LIMIT_V), OP, _scenario(), fmus.fmi2, out, 0.0, STOP_S)
-
-
 def test_the_archive_is_ssp_1_0_with_the_loop_and_its_parameters(ssp):
     ssd = read_ssd(str(ssp))  # validates SystemStructure.ssd against the SSP 1.0 schema
     assert [e.name for e in ssd.system.elements] == ["scenario", "controller", "plant"]
@@ -89,7 +76,7 @@ def test_the_archive_is_ssp_1_0_with_the_loop_and_its_parameters(ssp):
     controller = design("dobc", LIMIT_V)
     assert parameters["controller.Ac[1,2]"] == controller.Ac[0, 1]
     assert parameters["controller.u_limit"] == LIMIT_V
-    assert parameters["scenario.mass_end_kg"] == _scenario().load.mass_end_kg
+    assert parameters["scenario.mass_end_kg"] == load_scenario().load.mass_end_kg
     with zipfile.ZipFile(ssp) as z:
         assert {"resources/MaglevSuspension.fmu", "resources/MaglevController.fmu",
                 "resources/MaglevScenario.fmu"} <= set(z.namelist())

@@ -1,0 +1,65 @@
+"""`run --system`: the exported archive in the project's master equals the project's own run of
+the same loop (Python controller, sampled scenario) to rounding, in both couplings; an archive
+that is not export-system's loop is refused in one line."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.export.system_run import run_system
+from cosim.master import simulate
+from cosim.run import open_plant
+from tests.export.conftest import LIMIT_V, STEP_S, SYSTEM_STOP_S, design, load_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.parametrize("coupling", ["gauss-seidel", "jacobi"])
+def test_the_archive_runs_as_the_project_runs_the_loop(ssp, coupling):
+    exported = run_system(ssp, SYSTEM_STOP_S, coupling=coupling).trajectory
+    with open_plant() as plant:
+        own = simulate(plant, design("dobc", LIMIT_V), load_scenario(), 0.0, SYSTEM_STOP_S,
+                       STEP_S, coupling=coupling)
+    assert exported.status == own.status == "completed"
+    assert exported.limited_steps == own.limited_steps > 0
+    for column in own.columns:
+        scale = max(1.0, float(np.max(np.abs(own[column]))))
+        assert np.max(np.abs(exported[column] - own[column])) <= 1e-12 * scale, column
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, "-m", "cosim", *args], capture_output=True,
+                          text=True, env=env, timeout=300)
+
+
+def test_cli_runs_the_archive(ssp, tmp_path):
+    done = _cli("run", "--system", str(ssp), "--stop", "0.2", "--no-plot", "--coupling",
+                "jacobi", "--out", str(tmp_path / "run"))
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["options"]["coupling"] == "jacobi"
+    assert summary["options"]["system"] == str(ssp)
+
+
+def test_an_archive_of_another_loop_is_refused_in_one_line(ssp, tmp_path):
+    other = tmp_path / "other.ssp"
+    with zipfile.ZipFile(ssp) as src, zipfile.ZipFile(other, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "SystemStructure.ssd":  # cut the voltage's connection
+                data = data.replace(b'startConnector="V_coil" endElement="plant"',
+                                    b'startConnector="d_hat[1]" endElement="plant"')
+            dst.writestr(item, data)
+    done = _cli("run", "--system", str(other), "--stop", "0.2", "--no-plot", "--out",
+                str(tmp_path / "run"))
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+    assert "is not the closed loop that export-system writes" in done.stderr
