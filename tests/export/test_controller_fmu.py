@@ -124,3 +124,23 @@ def test_coupling_of_the_fmu_must_be_the_masters(dobc_fmus):
     fmu = FmuController(dobc_fmus.fmi2, 0.0, STEP_S, OP, 3)
     with pytest.raises(ConfigError, match="coupled gauss-seidel, not jacobi"):
         _closed_loop(fmu, "jacobi")
+
+
+def test_a_longer_communication_step_takes_every_sample(dobc_fmus):
+    """A master stepping 3·h takes three samples within the step, with the inputs held."""
+    python = design("dobc")  # no limit: the update is linear
+    fmu = FmuController(dobc_fmus.fmi2, 0.0, 3 * STEP_S, OP, 3,
+                        parameters={"u_limit": 0.0})
+    fmu.reset()
+    x = np.array([0.2, -0.01, 1e-4])  # [i, z_dot, gap - Go], held over the step
+    fmu.measured[:] = x
+    fmu.advance()  # sets the inputs, reads the outputs, steps 3·h
+    md = read_model_description(str(dobc_fmus.fmi2))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    xc = np.array(fmu._get([vr[f"xc[{i}]"] for i in (1, 2, 3)]))
+    expected = np.zeros(3)
+    for _ in range(3):
+        u = python.Cu @ expected + python.Du @ x
+        expected = python.Ac @ expected + python.Bx @ x + python.Bu * u
+    assert np.max(np.abs(xc - expected)) <= 1e-12 * np.max(np.abs(expected))
+    fmu.close()
