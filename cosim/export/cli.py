@@ -118,10 +118,27 @@ def export_system_command(args: argparse.Namespace) -> int:
     return 0
 
 
+# `run` options that the archive decides, with run's defaults: a value other than the default
+# would be ignored, so it is refused
+_DECIDED_BY_THE_ARCHIVE = {"plant": None, "plant_map": None, "interface": None,
+                           "controller": "dobc", "scenario": "track", "step": 1e-3,
+                           "start": 0.0, "voltage_limit": False, "observer_gain": 15.0,
+                           "integral_weight": None, "isolate": None, "timeout": None}
+
+
 def run_system(args: argparse.Namespace, progress):
     """`run --system`: the archive in the project's master, with run's --stop, --coupling and
-    --record-every."""
+    --record-every; an option the archive decides is refused rather than ignored."""
+    from cosim.cli import _scenario_options
     from cosim.export.system_run import run_system as run_archive
+
+    given = [dest for dest, default in _DECIDED_BY_THE_ARCHIVE.items()
+             if getattr(args, dest, default) != default] + list(_scenario_options(args))
+    if given:
+        flag = f"--{given[0].replace('_', '-')}"
+        raise ConfigError(f"{flag} cannot be used with --system: the archive gives the plant, "
+                          "the controller, the scenario and the step; change them with "
+                          "export-system (or in the archive's parameter set)")
 
     return run_archive(args.system, args.stop, coupling=args.coupling,
                        record_every=args.record_every, progress=progress)

@@ -63,3 +63,12 @@ def test_an_archive_of_another_loop_is_refused_in_one_line(ssp, tmp_path):
                 str(tmp_path / "run"))
     assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
     assert "is not the closed loop that export-system writes" in done.stderr
+
+
+def test_options_the_archive_decides_are_refused(ssp, tmp_path):
+    for extra in (["--controller", "lqr"], ["--step", "0.002"], ["--gradient", "0.1"],
+                  ["--plant", str(ssp)]):
+        done = _cli("run", "--system", str(ssp), "--stop", "0.1", "--no-plot", "--out",
+                    str(tmp_path / "run"), *extra)
+        assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+        assert f"{extra[0]} cannot be used with --system" in done.stderr
