@@ -173,6 +173,8 @@ def _run(args: argparse.Namespace) -> int:
     from cosim.run import run
 
     _check_run_arguments(args)
+    if args.system is not None:
+        export_cli.check_system_arguments(args)
     if args.stop <= args.start:
         raise ConfigError(f"--stop {args.stop} must be after --start {args.start}")
     out = args.out or Path("results") / (f"run-{args.system.stem}" if args.system else

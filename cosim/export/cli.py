@@ -126,11 +126,10 @@ _DECIDED_BY_THE_ARCHIVE = {"plant": None, "plant_map": None, "interface": None,
                            "integral_weight": None, "isolate": None, "timeout": None}
 
 
-def run_system(args: argparse.Namespace, progress):
-    """`run --system`: the archive in the project's master, with run's --stop, --coupling and
-    --record-every; an option the archive decides is refused rather than ignored."""
+def check_system_arguments(args: argparse.Namespace) -> None:
+    """`run --system`'s options, before the run folder is claimed: the archive must be a file,
+    and an option the archive decides is refused rather than ignored."""
     from cosim.cli import _scenario_options
-    from cosim.export.system_run import run_system as run_archive
 
     given = [dest for dest, default in _DECIDED_BY_THE_ARCHIVE.items()
              if getattr(args, dest, default) != default] + list(_scenario_options(args))
@@ -139,6 +138,17 @@ def run_system(args: argparse.Namespace, progress):
         raise ConfigError(f"{flag} cannot be used with --system: the archive gives the plant, "
                           "the controller, the scenario and the step; change them with "
                           "export-system (or in the archive's parameter set)")
+    if not args.system.is_file():
+        raise ConfigError(f"--system {args.system}: no such file; write one with export-system")
+    from cosim.export.system_run import check_archive
+
+    check_archive(args.system)
+
+
+def run_system(args: argparse.Namespace, progress):
+    """`run --system`: the archive in the project's master, with run's --stop, --coupling and
+    --record-every (check_system_arguments has checked the rest)."""
+    from cosim.export.system_run import run_system as run_archive
 
     return run_archive(args.system, args.stop, coupling=args.coupling,
                        record_every=args.record_every, progress=progress)

@@ -108,14 +108,14 @@ def _starts(fmu: Path) -> dict[str, float]:
             if v.causality == "parameter"}
 
 
-def _read(path: Path, unzipdir: Path):
+def check_archive(path: str | Path):
+    """The archive's system structure, if it is the loop export-system writes; else a
+    ConfigError naming what it is."""
     from fmpy.ssp.ssd import read_ssd
 
     try:
-        with zipfile.ZipFile(path) as z:
-            z.extractall(unzipdir)
         ssd = read_ssd(str(path))
-    except (OSError, zipfile.BadZipFile) as e:
+    except (OSError, zipfile.BadZipFile, KeyError) as e:
         raise ConfigError(f"--system {path}: not a readable SSP archive ({e})") from None
     except Exception as e:  # fmpy raises bare Exceptions for a schema violation
         raise ConfigError(f"--system {path}: {str(e).splitlines()[0]}") from None
@@ -126,6 +126,17 @@ def _read(path: Path, unzipdir: Path):
         raise ConfigError(f"--system {path} is not the closed loop that export-system writes "
                           f"(components {sorted(elements)}, {len(loop)} connections): run it "
                           "in the tool it was made for, or export it with export-system")
+    return ssd
+
+
+def _read(path: Path, unzipdir: Path):
+    ssd = check_archive(path)
+    elements = {e.name: e for e in ssd.system.elements}
+    try:
+        with zipfile.ZipFile(path) as z:
+            z.extractall(unzipdir)
+    except (OSError, zipfile.BadZipFile) as e:
+        raise ConfigError(f"--system {path}: not a readable SSP archive ({e})") from None
     parameters: dict[str, dict[str, float]] = {name: {} for name in COMPONENTS}
     for binding in ssd.system.parameterBindings:
         for parameter_set in binding.parameterValues:

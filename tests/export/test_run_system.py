@@ -63,6 +63,7 @@ def test_an_archive_of_another_loop_is_refused_in_one_line(ssp, tmp_path):
                 str(tmp_path / "run"))
     assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
     assert "is not the closed loop that export-system writes" in done.stderr
+    assert not (tmp_path / "run").exists()  # refused before the run folder is made
 
 
 def test_options_the_archive_decides_are_refused(ssp, tmp_path):
@@ -72,3 +73,4 @@ def test_options_the_archive_decides_are_refused(ssp, tmp_path):
                     str(tmp_path / "run"), *extra)
         assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
         assert f"{extra[0]} cannot be used with --system" in done.stderr
+    assert not (tmp_path / "run").exists()  # refused before the run folder is made
