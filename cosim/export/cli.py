@@ -92,7 +92,12 @@ def export_controller(args: argparse.Namespace) -> int:
 
     if args.out.exists() and not args.out.is_dir():
         raise OutputError(f"--out {args.out} is a file: give a folder for the FMUs")
-    paths = build_controller_fmus(_designed(args), OPERATING_POINT, args.out)
+    controller = _designed(args)
+    try:
+        paths = build_controller_fmus(controller, OPERATING_POINT, args.out)
+    except OSError as e:  # the FMU could not be put in place: a folder of its name, say
+        raise OutputError(f"cannot write the FMUs into --out {args.out}: "
+                          f"{e.strerror or e} ({e.filename2 or e.filename})") from None
     print(f"wrote {paths.fmi2}\nwrote {paths.fmi3}")
     return 0
 

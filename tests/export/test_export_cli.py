@@ -68,3 +68,9 @@ def test_export_system_refuses_bad_input_in_one_line(tmp_path):
     _one_line_error(_cli("export-system", "--scenario", "random", "--out",
                          str(tmp_path / "a.ssp")), "--scenario")
     assert not list(tmp_path.glob("*.ssp")) and not list(tmp_path.glob(".*tmp"))
+
+
+def test_export_controller_over_a_folder_of_the_fmus_name_is_one_line(tmp_path):
+    (tmp_path / "MaglevController.fmu").mkdir()
+    _one_line_error(_cli("export-controller", "--out", str(tmp_path)),
+                    "cannot write the FMUs", "MaglevController.fmu")
