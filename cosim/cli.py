@@ -98,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--system", type=Path, metavar="FILE.ssp",
                      help="run the SSP archive that export-system wrote (its plant, controller "
                      "and scenario FMUs and parameter set; --stop, --coupling, --record-every "
-                     "and the output options apply)")
+                     "and the output options apply; default: none, the options' loop)")
     run.add_argument("--plant", type=Path, help="plant FMU (default: the project's own, FMI 2)")
     run.add_argument("--plant-map", type=Path, metavar="MAP",
                      help="TOML plant map for an FMU with other names, units or conventions "
