@@ -4,6 +4,9 @@ master with the matching coupling, by the regression suite's strict comparator a
 - FMPy's container FMU (a C master; components stepped in turn: gauss-seidel);
 - fmu-manipulation-toolbox's fmucontainer, built from the SSP archive (a C master; every
   component steps from the last exchanged values: jacobi);
+- libcosim (libcosimpy; FMI 2, time in nanoseconds), the archive's FMUs connected by its API
+  (its SSP reader requires an end element on every connection, so it refuses the system's own
+  output connectors): jacobi;
 - fmpy.ssp.simulate_ssp, which starts every connector at 0 instead of its start value and so
   sets the plant's mass to 0 kg at the first step, which the plant refuses.
 
@@ -19,6 +22,7 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
+import pytest
 from fmpy.ssp.ssd import read_ssd, read_ssv
 
 from cosim.export.container import build_container
@@ -115,3 +119,64 @@ def test_fmpy_ssp_starts_connectors_at_zero_and_the_plant_refuses(ssp):
     assert done.returncode != 0
     assert "M = 0 kg is out of bounds" in done.stdout + done.stderr
 
+
+
+_LIBCOSIM = """
+import sys
+import numpy as np
+from libcosimpy.CosimEnums import CosimVariableType
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+from libcosimpy.CosimObserver import CosimObserver
+from libcosimpy.CosimSlave import CosimLocalSlave
+from cosim.export.system import CONNECTIONS, SYSTEM_OUTPUTS
+
+log_output_level(CosimLogLevel.ERROR)
+folder, step_ns, steps, out = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+files = {"scenario": "MaglevScenario", "controller": "MaglevController",
+         "plant": "MaglevSuspension"}
+execution = CosimExecution.from_step_size(step_size=step_ns)
+index = {name: execution.add_local_slave(CosimLocalSlave(
+    fmu_path=f"{folder}/resources/{fmu}.fmu", instance_name=name)) for name, fmu in files.items()}
+refs = {name: {v.name.decode(): v.reference for v in execution.slave_variables(i)}
+        for name, i in index.items()}
+for a, ca, b, cb in CONNECTIONS:
+    execution.connect_real_variables(index[a], refs[a][ca], index[b], refs[b][cb])
+observer = CosimObserver.create_time_series(buffer_size=steps + 10)
+execution.add_observer(observer)
+for c, v in SYSTEM_OUTPUTS:
+    observer.start_time_series(index[c], refs[c][v], CosimVariableType.REAL)
+execution.simulate_until(step_ns * steps)
+columns = {}
+for c, v in SYSTEM_OUTPUTS:
+    times, _, values = observer.time_series_real_samples(index[c], refs[c][v], from_step=0,
+                                                         sample_count=steps + 1)
+    columns[f"{c}.{v}"] = np.array(values)
+    columns["time"] = np.array(times) * 1e-9  # nanoseconds
+n = min(len(x) for x in columns.values())
+np.save(out, np.rec.fromarrays([x[:n] for x in columns.values()], names=list(columns)))
+"""
+
+
+def test_libcosim_agrees_with_jacobi(tmp_path, ssp):
+    pytest.importorskip("libcosimpy")
+    folder = tmp_path / "archive"
+    with zipfile.ZipFile(ssp) as z:
+        z.extractall(folder)
+    steps = round(STOP_S / STEP_S)
+    out = tmp_path / "libcosim.npy"
+    done = subprocess.run([sys.executable, "-c", _LIBCOSIM, str(folder), str(round(STEP_S * 1e9)),
+                           str(steps), str(out)], capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "PYTHONPATH": os.pathsep.join(
+                              [str(ROOT), *sys.path])})
+    assert done.returncode == 0, done.stderr[-2000:]
+    r = np.load(out)
+    # libcosimpy 0.0.6 drops the last sample (it counts the samples by their nonzero step
+    # numbers, and step 0 is one): the span is the samples it returns
+    assert len(r) >= steps
+    names = ("time", *SIGNALS.values())
+    result = np.rec.fromarrays([r["time"], *(r[k] for k in SIGNALS)], names=names)
+    reference = _project("jacobi")[:len(result)]
+    comparison = compare_strict(result, reference, CLOSED_LOOP,
+                                Span(0.0, float(result["time"][-1]), STEP_S))
+    assert comparison.passed, comparison.summary()
