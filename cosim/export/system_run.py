@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.errors import ConfigError
+from cosim.errors import ConfigError, SimulationError
 from cosim.export.driver import FmuController, fmi2_callbacks
 from cosim.export.system import COMPONENTS, CONNECTIONS
 from cosim.master import simulate
@@ -62,32 +62,48 @@ class FmuScenario:
                         instanceName="scenario")
         self._callbacks = fmi2_callbacks(self.log)
         fmu.instantiate(callbacks=self._callbacks, loggingOn=False)
-        if self._parameters:
-            fmu.setReal([self._vrs[k] for k in self._parameters],
-                        [float(v) for v in self._parameters.values()])
-        fmu.setupExperiment(startTime=self._start)
-        fmu.enterInitializationMode()
-        fmu.exitInitializationMode()
-        state = {"t": self._start}
         self._fmu = fmu
+        state = {"t": self._start}
+        call = self._checked(state)
+        if self._parameters:
+            call("setting the parameters", fmu.setReal, [self._vrs[k] for k in self._parameters],
+                 [float(v) for v in self._parameters.values()])
+        call("setupExperiment", fmu.setupExperiment, None, self._start)
+        call("enterInitializationMode", fmu.enterInitializationMode)
+        call("exitInitializationMode", fmu.exitInitializationMode)
 
         def sample(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             rail, mass = np.empty_like(t), np.empty_like(t)
             for i, t_k in enumerate(t.tolist()):
                 if t_k > state["t"]:
-                    fmu.doStep(state["t"], t_k - state["t"])
+                    call("doStep", fmu.doStep, state["t"], t_k - state["t"])
                     state["t"] = t_k
-                rail[i], mass[i] = fmu.getReal(self._outputs)
+                rail[i], mass[i] = call("getting the outputs", fmu.getReal, self._outputs)
             return rail, mass
 
         return sample
+
+    def _checked(self, state: dict):
+        """An FMI call whose failure is a SimulationError quoting the FMU's log."""
+        def call(what: str, f, *args):
+            try:
+                return f(*args)
+            except Exception as e:  # fmpy's FMICallException: the FMU refused
+                raise SimulationError(f"{self.path.name}: {what} failed at t = "
+                                      f"{state['t']:.6g} s ({e})" + self.log.quoted(),
+                                      state["t"]) from None
+
+        return call
 
     def close(self) -> None:
         import shutil
 
         if self._fmu is not None:
             fmu, self._fmu = self._fmu, None
-            fmu.terminate()
+            try:
+                fmu.terminate()
+            except Exception:  # noqa: S110 - an instance in error cannot terminate; free it
+                pass
             fmu.freeInstance()
         if self._unzipdir:
             shutil.rmtree(self._unzipdir, ignore_errors=True)

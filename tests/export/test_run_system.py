@@ -74,3 +74,20 @@ def test_options_the_archive_decides_are_refused(ssp, tmp_path):
         assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
         assert f"{extra[0]} cannot be used with --system" in done.stderr
     assert not (tmp_path / "run").exists()  # refused before the run folder is made
+
+
+def test_a_parameter_set_the_fmu_refuses_is_an_error_quoting_it(ssp, tmp_path):
+    other = tmp_path / "other.ssp"
+    with zipfile.ZipFile(ssp) as src, zipfile.ZipFile(other, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename.endswith(".ssv"):  # the load ramp ends before it starts
+                start = data.index(b'name="scenario.ramp_end_s"')
+                value = data.index(b'value="', start) + len(b'value="')
+                data = data[:value] + b"0.5" + data[data.index(b'"', value):]
+            dst.writestr(item, data)
+    done = _cli("run", "--system", str(other), "--stop", "0.2", "--no-plot", "--out",
+                str(tmp_path / "run"))
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    assert "MaglevScenario.fmu: exitInitializationMode failed" in done.stderr
+    assert "the load ramp must end after it starts" in done.stderr
