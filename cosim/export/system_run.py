@@ -39,12 +39,16 @@ class FmuScenario:
         by_name = {v.name: v for v in md.modelVariables}
         self._outputs = [by_name["zt_dot"].valueReference, by_name["M"].valueReference]
         self._vrs = {v.name: v.valueReference for v in md.modelVariables}
+        unknown = sorted(set(parameters) - {v.name for v in md.modelVariables
+                                            if v.causality == "parameter"})
+        if unknown:
+            raise ConfigError(f"{path.name} has no parameter {unknown[0]!r} (the archive's "
+                              "parameter set names it)")
         starts = {v.name: float(v.start) for v in md.modelVariables if v.start is not None}
         numbers = {**starts, **parameters}
         # when the disturbance begins: the track's start, if it has a gradient entry at all
         moving = numbers["speed_m_s"] * numbers["gradient"] != 0.0
         self.start_s = numbers["start_s"] if moving else 0.0
-        self.name = path.stem
         self.numbers = {k: numbers[k] for k in sorted(parameters or starts)
                         if k in self._vrs}
 
