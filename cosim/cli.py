@@ -9,7 +9,9 @@ from pathlib import Path
 
 from controllers import CONTROLLER_KINDS, CONTROLLERS, design_options
 from cosim.arguments import number
+from cosim.coupling import COUPLINGS
 from cosim.errors import ConfigError, CosimError, OutputError
+from cosim.export import cli as export_cli
 from cosim.metrics import NOT_SETTLED, REGISTRY, applies, verdict
 from cosim.options import DEFAULTS, apply, check, scenario_rule
 from cosim.plant import INTERFACES
@@ -121,6 +123,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     run = sub.add_parser("run", help="one closed-loop co-simulation, written to a folder")
+    run.add_argument("--system", type=Path, metavar="FILE.ssp",
+                     help="run the SSP archive that export-system wrote (its plant, controller "
+                     "and scenario FMUs and parameter set; --stop, --coupling, --record-every "
+                     "and the output options apply; default: none, the options' loop)")
     run.add_argument("--plant", type=Path, help="plant FMU (default: the project's own, FMI 2)")
     run.add_argument("--plant-map", type=Path, metavar="MAP",
                      help="TOML plant map for an FMU with other names, units or conventions "
@@ -149,6 +155,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help=f"ME: state events located to this [s] (default {EVENT_TOL_S:g})")
     run.add_argument("--integrator", choices=INTEGRATORS, default=DEFAULTS["integrator"],
                      help="ME: Dormand-Prince 5(4) (default) or CVode BDF, for a stiff plant")
+    run.add_argument("--coupling", choices=COUPLINGS, default=DEFAULTS["coupling"],
+                     help="exchange order: gauss-seidel, the controller answers this "
+                     "communication point (default), or jacobi, every component steps from "
+                     "the last one's values (one step of delay; README)")
     run.add_argument("--voltage-limit", action="store_true",
                      help="clip |V_coil - Vo| to Table II's 3·Io·Rc (default: no limit)")
     run.add_argument("--out", type=Path, help="output folder "
@@ -180,6 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     regress_cli.add_parser(sub)
     sweep_cli.add_parser(sub)
+    export_cli.add_parser(sub)
 
     bld = sub.add_parser("build-fmu", help="build the plant FMUs (FMI 2 and FMI 3) from C")
     bld.add_argument("--out", type=Path, help="output folder (default: the user cache, "
@@ -193,16 +204,20 @@ def _run(args: argparse.Namespace) -> int:
     from cosim.run import run
 
     _check_run_arguments(args)
+    if args.system is not None:
+        export_cli.check_system_arguments(args)
     if args.stop <= args.start:
         raise ConfigError(f"--stop {args.stop} must be after --start {args.start}")
-    out = args.out or Path("results") / f"run-{args.scenario}-{args.controller}"
+    out = args.out or Path("results") / (f"run-{args.system.stem}" if args.system else
+                                          f"run-{args.scenario}-{args.controller}")
     write_error: OutputError | None = None
     interrupted_writing = False
     # claimed before simulating: a folder in use or unwritable fails now, not after the run
     with RunFolder(out, figures_ahead=not args.no_plot) as folder:
         progress = terminal_progress(args.start, args.stop, args.step)
         try:
-            result = run(plant=args.plant, plant_map=args.plant_map, interface=args.interface,
+            result = export_cli.run_system(args, progress) if args.system else run(
+                         plant=args.plant, plant_map=args.plant_map, interface=args.interface,
                          controller=args.controller, scenario=args.scenario, step_s=args.step,
                          start_s=args.start, stop_s=args.stop,
                          rtol=args.rtol, voltage_limit=args.voltage_limit,
@@ -210,7 +225,7 @@ def _run(args: argparse.Namespace) -> int:
                          scenario_options=_scenario_options(args), isolate=args.isolate,
                          timeout_s=args.timeout, record_every=args.record_every,
                          event_tol_s=args.event_tol, integrator=args.integrator,
-                         progress=progress)
+                         progress=progress, coupling=args.coupling)
             if progress is not None:
                 progress.note(f"writing {out}/ ...")
             try:
@@ -306,7 +321,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     commands = {"run": _run, "reproduce": _reproduce, "check-plant": _check_plant,
                 "regress": regress_cli.command, "sweep": sweep_cli.command,
-                "build-fmu": _build_fmu}
+                "build-fmu": _build_fmu, **export_cli.COMMANDS}
     try:
         return commands[args.command](args)
     except (CosimError, FmuBuildError) as e:
