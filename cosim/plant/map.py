@@ -19,23 +19,25 @@
     current = 10.0
     voltage = 100.0
     [parameters]                   # optional start values set before initialisation
-    Rc = 10.0
+    R_coil = { value = 12.0, paper = "Rc" }    # paper: which Table I parameter it is
+    Rc = 10.0                      # a Table I name is that parameter already
     [linear_model]                 # optional: x = [i, ż, gap − Go], u = V − Vo, d = ż_t
     A = [[...], [...], [...]]
     Bu = [...]
     Bd = [...]
 
 linear_model: "fmu" linearises the FMU's Model Exchange interface numerically at the operating
-point; "analytic" uses the paper's model with [parameters]; "matrices" the [linear_model]
-table; "auto" (default) picks matrices if given, else fmu if the FMU has Model Exchange, else
-analytic.
+point; "identify" estimates the model from short experiments on the FMU (cosim.plant.identify,
+any interface); "analytic" uses the paper's model with the Table I values of [parameters];
+"matrices" the [linear_model] table; "auto" (default) picks matrices if given, else fmu if the
+FMU has Model Exchange, else identify.
 """
 
 from __future__ import annotations
 
 import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +48,7 @@ from cosim.plant.adapter import INTERFACES
 from cosim.plant.roles import INPUT_ROLES, OUTPUT_ROLES, OperatingPoint, PlantInterface, Signal
 from fmu.parameters import PAPER, PlantParameters
 
-LINEAR_MODEL_SOURCES = ("auto", "fmu", "analytic", "matrices")
+LINEAR_MODEL_SOURCES = ("auto", "fmu", "identify", "analytic", "matrices")
 SECTIONS = {
     "plant": {"fmu", "interface", "linear_model", "isolate", "timeout_s"},
     "inputs": set(INPUT_ROLES),
@@ -57,6 +59,7 @@ SECTIONS = {
 }
 REQUIRED_ROLES = {"inputs": ("voltage", "rail_velocity"), "outputs": OUTPUT_ROLES}
 SIGNAL_KEYS = {"name", "scale", "offset", "unit"}
+PARAMETER_KEYS = {"value", "paper"}
 
 
 @dataclass(frozen=True)
@@ -69,11 +72,26 @@ class PlantMap:
     matrices: LinearModel | None
     isolate: bool = False
     timeout_s: float | None = None
+    # the FMU's parameter -> the Table I parameter it is (its own name where that is one)
+    paper_names: dict[str, str] = field(default_factory=dict)
+    # "section.key" -> "map.toml, line N", so that a problem found later names its line
+    lines: dict[str, str] = field(default_factory=dict)
 
     def design_parameters(self) -> PlantParameters:
-        """Table I with the map's [parameters] that are Table I names (for 'analytic')."""
-        known = set(PAPER.as_dict())
-        return PAPER.with_values(**{k: v for k, v in self.plant.parameters.items() if k in known})
+        """Table I with the values the map sets on the FMU's parameters that are Table I ones
+        (what 'analytic' designs with)."""
+        return PAPER.with_values(**{self.paper_names[k]: v
+                                    for k, v in self.plant.parameters.items()
+                                    if k in self.paper_names})
+
+    def unknown_to_design(self) -> list[str]:
+        """The FMU parameters the map sets without saying which Table I parameter they are:
+        an analytic design cannot take them into account."""
+        return [k for k in self.plant.parameters if k not in self.paper_names]
+
+    def line(self, section: str, key: str | None = None) -> str:
+        """Where `key` of [section] is in the map (its section, or the file, if not there)."""
+        return self.lines.get(f"{section}.{key}") or self.lines.get(section) or self.path.name
 
 
 class _Where:
@@ -155,12 +173,9 @@ def load_plant_map(path: str | Path, fmu: str | Path | None = None) -> PlantMap:
         for role, spec in table.items():
             signals[role] = _signal(spec, where(section, role), role)
 
-    parameters = data.get("parameters", {})
-    for name, value in parameters.items():
-        if not isinstance(value, int | float) or isinstance(value, bool):
-            raise PlantError(f"{where('parameters', name)}: parameter {name} must be a number")
-    design = PAPER.with_values(**{k: float(v) for k, v in parameters.items()
-                                  if k in PAPER.as_dict()})
+    parameters, paper_names = _parameters(data.get("parameters", {}), where)
+    design = PAPER.with_values(**{paper_names[k]: v for k, v in parameters.items()
+                                  if k in paper_names})
     op = data.get("operating_point", {})
     for key, value in op.items():
         if not isinstance(value, int | float) or isinstance(value, bool):
@@ -176,11 +191,49 @@ def load_plant_map(path: str | Path, fmu: str | Path | None = None) -> PlantMap:
         voltage=signals["voltage"], rail_velocity=signals["rail_velocity"],
         mass=signals.get("mass"), gap=signals["gap"], current=signals["current"],
         velocity=signals["velocity"], operating_point=operating_point,
-        parameters={k: float(v) for k, v in parameters.items()},
+        parameters=parameters,
     )
+    lines = {section: where(section) for section in data}
+    lines |= {f"{section}.{key}": where(section, key) for section, table in data.items()
+              for key in table}
     return PlantMap(path=path, fmu=fmu_path, interface=interface, plant=plant_interface,
                     linear_model=source, matrices=matrices, isolate=isolate,
-                    timeout_s=None if timeout_s is None else float(timeout_s))
+                    timeout_s=None if timeout_s is None else float(timeout_s),
+                    paper_names=paper_names, lines=lines)
+
+
+def _parameters(table: dict, where) -> tuple[dict[str, float], dict[str, str]]:
+    """[parameters]: FMU name -> value, and FMU name -> the Table I parameter it is."""
+    table_i = PAPER.as_dict()
+    values: dict[str, float] = {}
+    paper: dict[str, str] = {}
+    for name, spec in table.items():
+        at = where("parameters", name)
+        if isinstance(spec, dict):
+            unknown = set(spec) - PARAMETER_KEYS
+            if unknown:
+                raise PlantError(f"{at}: unknown key(s) {', '.join(sorted(unknown))} for "
+                                 f"parameter {name}; it takes value = <number> and "
+                                 "paper = \"<Table I name>\"")
+            if "value" not in spec:
+                raise PlantError(f"{at}: parameter {name} needs value = <number>")
+            value, paper_name = spec["value"], spec.get("paper")
+            if paper_name is not None and paper_name not in table_i:
+                raise PlantError(f"{at}: paper = {paper_name!r} of parameter {name} is not a "
+                                 f"Table I parameter; known: {', '.join(table_i)}")
+        else:
+            value, paper_name = spec, name if name in table_i else None
+        if not isinstance(value, int | float) or isinstance(value, bool) or not (
+                float(value) == float(value) and abs(float(value)) != float("inf")):
+            raise PlantError(f"{at}: parameter {name} must be a finite number")
+        if paper_name is not None:
+            twice = [k for k, p in paper.items() if p == paper_name]
+            if twice:
+                raise PlantError(f"{at}: parameter {name} and {twice[0]} are both Table I's "
+                                 f"{paper_name}: give paper = \"{paper_name}\" to one of them")
+            paper[name] = paper_name
+        values[name] = float(value)
+    return values, paper
 
 
 def _signal(spec, where: str, role: str) -> Signal:

@@ -27,6 +27,7 @@ _PREFIXES = {"": 1.0, "m": 1e-3, "c": 1e-2, "k": 1e3, "u": 1e-6, "µ": 1e-6}
 _SYMBOLS: dict[str, tuple[float, Dimension]] = {
     "m": (1.0, (0, 1, 0, 0)),
     "g": (1e-3, (1, 0, 0, 0)),
+    "t": (1e3, (1, 0, 0, 0)),  # the tonne (SI-accepted)
     "s": (1.0, (0, 0, 1, 0)),
     "h": (3600.0, (0, 0, 1, 0)),
     "A": (1.0, (0, 0, 0, 1)),
@@ -74,7 +75,8 @@ def resolve_unit(unit: str, fmu_units: dict) -> UnitConversion:
     if builtin is None:
         raise PlantError(
             f"unit {unit!r} is neither defined in the FMU's unit definitions nor a known SI "
-            "unit: give the role a scale instead, or a unit such as m, mm, V, A, kg, m/s"
+            "unit: give the role a scale instead (e.g. scale = 1000 for t in kg), or a unit "
+            "such as m, mm, V, kV, A, mA, kg, m/s"
         )
     return builtin
 
@@ -85,7 +87,10 @@ def role_conversion(role: str, unit: str | None, fmu_units: dict, variable: str
     dimension, si = ROLE_DIMENSIONS[role]
     if unit is None or unit == "":
         return UnitConversion(1.0, 0.0, dimension)  # undeclared: taken as SI
-    conv = resolve_unit(unit, fmu_units)
+    try:
+        conv = resolve_unit(unit, fmu_units)
+    except PlantError as e:  # name the role and the variable whose unit it is
+        raise PlantError(f"the {role} role's variable {variable!r}: {e}") from None
     if conv.dimension != dimension:
         raise PlantError(
             f"variable {variable!r} has unit {unit!r}, which does not fit the {role} role "
