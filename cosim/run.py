@@ -257,27 +257,21 @@ def _copy(events: list | None) -> list | None:
 
 def mapped_plant(plant_map: str | Path, plant: str | Path | None = None,
                  interface: str | None = None) -> tuple[PlantMap, str, LinearModel]:
-    """A plant map, the interface to run it by, and the linear model to design from."""
+    """A plant map, the interface to run it by, and the linear model to design from; every
+    problem check-plant reports (cosim.plant.preflight) is a PlantError here, before any run."""
+    import warnings
+
+    from cosim.errors import PlantError
+    from cosim.plant.preflight import PlantMapWarning, preflight
+
     pm = load_plant_map(plant_map, fmu=plant)
     kind = interface or pm.interface
-    source = pm.linear_model
-    if source == "auto":
-        from cosim.plant.check import inspect_plant
-
-        has_me = "me" in inspect_plant(pm.fmu, pm.plant, kind).interfaces
-        source = "matrices" if pm.matrices is not None else "fmu" if has_me else "analytic"
-    design = pm.design_parameters()
-    if source == "matrices":
-        model = pm.matrices
-    elif source == "fmu":
-        from cosim.plant.linearise import linearise_fmu
-
-        model = linearise_fmu(pm.fmu, pm.plant, mass_kg=design.Ms if pm.plant.mass else None)
-    else:
-        model = paper_model(design)
-        model = LinearModel(model.A, model.Bu, model.Bd, model.C,
-                            source="analytic (paper's model with the map's [parameters])")
-    return pm, kind, model
+    checked = preflight(pm, kind)
+    if checked.problems:
+        raise PlantError("; ".join(checked.problems))
+    for warning in checked.warnings:
+        warnings.warn(warning, PlantMapWarning, stacklevel=2)
+    return replace(pm, notes=tuple(checked.warnings + checked.notes)), kind, checked.model
 
 
 def run(
@@ -333,7 +327,10 @@ def run(
     with opened as p:
         result = run_on(p, **options)
     if plant_map is not None:
+        from cosim.plant.preflight import summary
+
         result.config["plant_map"] = _display_path(Path(plant_map))
+        result.config.update(summary(pm, options.get("plant_parameters")))
     if out_dir is not None:
         from cosim.output import write_run
 

@@ -8,10 +8,11 @@ behaviour can. Three checks, each naming the role to look at:
 1. start: the FMU's start outputs, converted by the map, are the operating point (gap and
    current within START_TOL; velocity zero), and at the operating point's voltage the current
    holds (the voltage's unit or scale, or the operating point, is wrong otherwise);
-2. kinematics, free of any model: in the project's convention the gap rate is the rail velocity
-   minus the magnet velocity (docs/model.md: der(G) = ż_t − Ż), so over a small step in the rail
-   velocity, and one in the voltage, the mapped gap must change by the integral of the mapped
-   ż_t − ż: a velocity or rail velocity with the wrong sign or scale shows here;
+2. kinematics: the gap rate is a fixed combination of the velocities (docs/model.md: der(G) =
+   ż_t − Ż in the project's convention; the design's linear model says it for another plant),
+   so over a small step in the rail velocity, and one in the voltage, the mapped gap must change
+   by the integral of that combination of the mapped velocities: a velocity or rail velocity
+   with the wrong sign or scale shows here, whatever the rest of the model;
 3. the design's linear model: the current's and the velocity's response to the voltage step
    agree with what the model predicts in sign and, to first order, in amount (within a factor
    MODEL_FACTOR).
@@ -75,16 +76,19 @@ def check_behaviour(fmu: str | Path, interface: PlantInterface, kind: str,
                 "holds it. Check the voltage role's unit and scale (is the FMU's voltage in kV "
                 "or mV?), or set [operating_point] voltage (and the parameters that decide it)")
     t = np.arange(STEPS + 1) * STEP_S
-    for role, response, rail_velocity, cause in (
-            ("rail_velocity", rail_x, RAIL_STEP, "a rail velocity step"),
-            ("velocity", dv_x, 0.0, f"a {dv:.3g} V voltage step")):
+    rate = model.A[2]  # the model's gap rate: dG/dt = A[2]·x + Bu[2]·ΔV + Bd[2]·ż_t
+    for role, response, du, cause in (
+            ("rail_velocity", rail_x, (0.0, RAIL_STEP), "a rail velocity step"),
+            ("velocity", dv_x, (dv, 0.0), f"a {dv:.3g} V voltage step")):
         moved = response[-1, 2] - response[0, 2]
-        expected = rail_velocity * t[-1] - np.trapezoid(response[:, 1], t)
+        expected = (np.trapezoid(response @ rate, t)
+                    + (model.Bu[2, 0] * du[0] + model.Bd[2, 0] * du[1]) * t[-1])
         ratio = moved / expected if expected else math.inf
         if not abs(ratio - 1) <= KINEMATIC_TOL:
             return (f"{where(role)}: after {cause} the FMU's gap changes by {moved:.3g} m, but "
-                    f"the mapped velocities say {expected:.3g} m (gap rate = rail velocity − "
-                    f"velocity, both positive downward as in the paper): "
+                    f"its mapped velocities say {expected:.3g} m (through the linear model's "
+                    f"gap rate dG/dt = {rate[1]:+g}·ż {model.Bd[2, 0]:+g}·ż_t; docs/model.md: "
+                    "ż and ż_t positive downward): "
                     + _fix(role, roles[role], signals[role], ratio, positive="downward"))
     phi = _discrete(model)
     predicted = np.zeros((STEPS + 1, 3))

@@ -76,6 +76,8 @@ class PlantMap:
     paper_names: dict[str, str] = field(default_factory=dict)
     # "section.key" -> "map.toml, line N", so that a problem found later names its line
     lines: dict[str, str] = field(default_factory=dict)
+    # what preparing a run said (cosim.plant.preflight), kept for summary.json
+    notes: tuple[str, ...] = ()
 
     def design_parameters(self) -> PlantParameters:
         """Table I with the values the map sets on the FMU's parameters that are Table I ones

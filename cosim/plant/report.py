@@ -59,14 +59,26 @@ def check_plant_command(target: Path, interface: str | None) -> int:
         timeout_s = pm.timeout_s
     elif target.suffix.lower() == ".fmu" or target.is_file():
         fmu, plant, kind = target, own_plant_interface(PAPER), interface or "cs"
-        timeout_s = None
+        timeout_s, pm = None, None
     else:
         raise PlantError(f"{target} is neither a plant map (.toml) nor an FMU: check the path")
     report = inspect_plant(fmu, plant, kind)
-    load = None
+    if pm is not None:  # the map's problems with its lines, as a run says them
+        from cosim.plant.preflight import located_problems
+
+        report.problems = located_problems(pm, report, kind)
+    load, notes = None, []
     if report.ok:  # a run would open it: do so, where a crash cannot take the checker down
         load = load_in_child(fmu, plant, kind, timeout_s=timeout_s)
         if load.problem:
             report.problems.append(load.problem)
+    if pm is not None and report.ok:  # what a run meets next: its linear model, the behaviour
+        from cosim.plant.preflight import preflight
+
+        checked = preflight(pm, kind, report)
+        report.problems += checked.problems
+        notes = [f"warning: {w}" for w in checked.warnings] + checked.notes
     print(render(report, kind, load))
+    if notes:
+        print("\n".join(["", *notes]))
     return 1 if report.problems else 0

@@ -1,0 +1,141 @@
+"""Everything a run of a mapped plant meets before its first step, for `run` and `check-plant`.
+
+One code path for both, so that check-plant reports every problem a run would meet: the roles
+resolved against the model description (each problem with the map's line), the linear model the
+design would use (linearised, identified, the paper's or the map's matrices) and the behavioural
+check of the map against that model (cosim.plant.behaviour).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from controllers import LinearModel, paper_model
+from cosim.errors import PlantError
+from cosim.plant.check import PlantReport, inspect_plant
+from cosim.plant.map import PlantMap
+from fmu.parameters import PAPER
+
+
+class PlantMapWarning(UserWarning):
+    """Something a run of a mapped plant does that the user may not expect."""
+
+
+@dataclass
+class Preflight:
+    model: LinearModel | None
+    problems: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # what the run does, said in check-plant
+    warnings: list[str] = field(default_factory=list)  # said by the run too
+
+
+def located_problems(pm: PlantMap, report: PlantReport, kind: str) -> list[str]:
+    """The report's problems, each with the map's line where the map is the cause."""
+    by_role = {r.problem: r.role for r in report.roles if r.problem}
+    out = []
+    for problem in report.problems:
+        role = by_role.get(problem)
+        if role is not None:
+            section = "inputs" if role in pm.plant.inputs() else "outputs"
+            out.append(f"{pm.line(section, role)}: {problem}")
+            continue
+        names = [n for n in pm.plant.parameters if f"{n!r}" in problem]
+        if names:
+            out.append(f"{pm.line('parameters', names[0])}: {problem}")
+        elif " interface: " in problem and kind == pm.interface:  # the map chose it
+            out.append(f"{pm.line('plant', 'interface')}: {problem}")
+        else:
+            out.append(problem)
+    return out
+
+
+def preflight(pm: PlantMap, kind: str, report: PlantReport | None = None) -> Preflight:
+    """The linear model a run of `pm` by `kind` designs from, and every problem on the way."""
+    report = report or inspect_plant(pm.fmu, pm.plant, kind)
+    problems = located_problems(pm, report, kind)
+    if problems:
+        return Preflight(None, problems)
+    result = Preflight(None)
+    design = pm.design_parameters()
+    try:
+        result.model = _linear_model(pm, kind, report.interfaces, result)
+    except PlantError as e:
+        result.problems.append(str(e))
+        return result
+    if result.model is None:
+        return result
+    from cosim.plant.behaviour import check_behaviour
+
+    roles = {r.role: r for r in report.roles}
+    try:
+        problem = check_behaviour(
+            pm.fmu, pm.plant, kind, result.model, roles,
+            lambda role: pm.line("inputs" if role in pm.plant.inputs() else "outputs", role),
+            design.Ms, isolate=pm.isolate)
+    except PlantError as e:
+        problem = str(e)
+    if problem:
+        result.problems.append(problem)
+    else:
+        result.notes.append("behavioural check: the FMU's start outputs are the operating "
+                            "point, and small voltage and rail velocity steps move the mapped "
+                            "gap, current and velocity as the linear model predicts")
+    return result
+
+
+def _linear_model(pm: PlantMap, kind: str, interfaces: list[str], result: Preflight
+                  ) -> LinearModel | None:
+    source = pm.linear_model
+    fmu = pm.fmu.name
+    if source == "auto":
+        source = ("matrices" if pm.matrices is not None else "fmu" if "me" in interfaces
+                  else "identify")
+        if source == "identify":
+            result.warnings.append(
+                f"{pm.line('plant', 'linear_model')}: linear_model = \"auto\": {fmu} has no "
+                "Model Exchange interface to linearise, so the linear model is identified "
+                "from short experiments on it (linear_model = \"identify\")")
+    if source == "fmu" and "me" not in interfaces:
+        result.problems.append(
+            f"{pm.line('plant', 'linear_model')}: linear_model = \"fmu\" linearises the FMU's "
+            f"Model Exchange interface, and {fmu} has none (it has {', '.join(interfaces)}): "
+            "use linear_model = \"identify\" (experiments through its Co-Simulation interface),"
+            " \"analytic\" or \"matrices\"")
+        return None
+    design = pm.design_parameters()
+    mass = design.Ms if pm.plant.mass is not None else None
+    if source == "matrices":
+        model = pm.matrices
+    elif source == "fmu":
+        from cosim.plant.linearise import linearise_fmu
+
+        model = linearise_fmu(pm.fmu, pm.plant, mass_kg=mass)
+    elif source == "identify":
+        from cosim.plant.identify import identify
+
+        model = identify(pm.fmu, pm.plant, kind, design.Ms, isolate=pm.isolate)
+    else:
+        unknown = pm.unknown_to_design()
+        if unknown:
+            result.warnings.append(
+                f"{pm.line('parameters', unknown[0])}: {', '.join(unknown)} "
+                f"{'is' if len(unknown) == 1 else 'are'} set on the FMU, but the analytic design "
+                "cannot know which of the paper's parameters "
+                f"{'it is' if len(unknown) == 1 else 'they are'} and designs with Table I's "
+                "values: say it, e.g. R_coil = { value = 12.0, paper = \"Rc\" } (Table I: "
+                f"{', '.join(PAPER.as_dict())}), or use linear_model = \"identify\"")
+        model = paper_model(design)
+        changed = {k: v for k, v in design.as_dict().items() if v != PAPER.as_dict()[k]}
+        values = ", ".join(f"{k} = {v:g}" for k, v in changed.items())
+        model = LinearModel(model.A, model.Bu, model.Bd, model.C, source=(
+            f"analytic (paper's model, Table I{' with ' + values if values else ''})"))
+    result.notes.append(f"linear model: {model.source}")
+    return model
+
+
+def summary(pm: PlantMap, plant_parameters: dict[str, float] | None) -> dict:
+    """For summary.json: every parameter set on the FMU (the map's, and a run's own on top),
+    the Table I name each stands for, and what preparing the run said."""
+    return {"fmu_parameters": {**pm.plant.parameters, **(plant_parameters or {})},
+            "fmu_parameters_paper_names": dict(pm.paper_names),
+            "plant_map_notes": list(pm.notes)}
