@@ -20,3 +20,35 @@ gap = {gap}
 current = "I"
 velocity = {velocity}
 {tail}"""
+
+
+# The paper's plant in another group's conventions (tests/cosim/third_party/MagLevUpMm.py):
+# velocities positive upward, kV, mA, mm and tonnes, all said by the map.
+UP_MAP = """\
+[plant]
+fmu = "MagLevUpMm.fmu"
+interface = "cs"
+linear_model = "{linear_model}"
+
+[inputs]
+voltage = {{ name = "coil_kV", unit = "kV" }}
+rail_velocity = {{ name = "w_rail_up", scale = -1.0 }}
+mass = {{ name = "load_t", unit = "t" }}
+
+[outputs]
+gap = {{ name = "gap_mm", unit = "mm" }}
+current = {{ name = "current_mA", unit = "mA" }}
+velocity = {{ name = "v_up", scale = -1.0 }}
+{tail}"""
+
+
+def up_map(folder: Path, linear_model: str = "analytic", tail: str = "",
+           edit: tuple[str, str] | None = None, name: str = "up.toml") -> Path:
+    """A map of MagLevUpMm.fmu (built into `folder`), optionally with one text edit."""
+    text = UP_MAP.format(linear_model=linear_model, tail=tail)
+    if edit is not None:
+        assert edit[0] in text, edit
+        text = text.replace(*edit)
+    path = folder / name
+    path.write_text(text)
+    return path
