@@ -115,10 +115,13 @@ def test_numerical_linearisation_of_the_own_fmu_matches_the_analytic_model(fmus)
     analytic = paper_model(PAPER)
     for version in (2, 3):
         numeric = linearise_fmu(fmus.for_version(version), own_plant_interface(PAPER), 1000.0)
-        for name in ("A", "Bu", "Bd"):  # the issue asks 1e-4 relative; it is ~1e-10
+        # measured 2e-16 of each matrix's largest entry (directional derivatives; central
+        # differences, the fallback, are ~1e-10) and 3e-13 on the gains: a mapping error is
+        # far larger than these bounds
+        for name in ("A", "Bu", "Bd"):
             np.testing.assert_allclose(getattr(numeric, name), getattr(analytic, name),
-                                       rtol=1e-4, atol=1e-4 * np.abs(getattr(analytic, name)).max())
-        np.testing.assert_allclose(lqr_gain(numeric), lqr_gain(analytic), rtol=1e-4)
+                                       rtol=1e-9, atol=1e-9 * np.abs(getattr(analytic, name)).max())
+        np.testing.assert_allclose(lqr_gain(numeric), lqr_gain(analytic), rtol=1e-9)
 
 
 def test_map_onto_the_own_fmu_reproduces_the_built_in_run(fmus, tmp_path):
@@ -126,8 +129,9 @@ def test_map_onto_the_own_fmu_reproduces_the_built_in_run(fmus, tmp_path):
     mapped = run(plant_map=own_map(tmp_path, fmus), controller="dobc", scenario="load")
     assert mapped.config["linear_model"].startswith("fmu (Model Exchange")
     diff = np.abs(mapped.trajectory.data - built_in.trajectory.data).max(axis=0)
-    assert diff[1] < 1e-9  # gap [m]
-    assert np.all(diff < 1e-6)  # every column, voltages included (gains agree to ~1e-10)
+    assert diff[1] < 1e-12  # gap [m]; measured 1.7e-15
+    # every column, voltages (~130 V) included: measured 1.2e-11 (the gains agree to ~1e-13)
+    assert np.all(diff < 1e-10)
 
 
 def test_map_parameters_reach_the_fmu_and_the_analytic_design(fmus, tmp_path):

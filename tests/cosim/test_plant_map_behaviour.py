@@ -207,3 +207,21 @@ def test_the_own_fmu_under_a_map_passes_the_check_by_both_interfaces(fmus, tmp_p
         checked = cli("check-plant", str(path))
         assert checked.returncode == 0, checked.stdout
         assert "behavioural check: the FMU's start outputs" in checked.stdout
+
+
+def test_a_regression_case_through_a_kv_map_is_the_built_in_plant(fmus, up_folder):
+    # The paper's plant in kV, mA, mm and t: the regression's closed-loop case converts its
+    # inputs and outputs through the map's resolved roles (unit × scale), so it runs the same
+    # loop as the built-in plant; a voltage reaching the FMU in V instead of kV would not.
+    from cosim.regress.cases import ClosedLoopCase
+
+    case = ClosedLoopCase("up-kv", "dobc", "track", plant_map_file=up_map(up_folder),
+                          stop_s=0.5)
+    mapped = case.simulate().data
+    built_in = run(plant=fmus.fmi2, controller="dobc", scenario="track", stop_s=0.5,
+                   plot=False).trajectory
+    assert np.abs(built_in["gap"] - built_in["gap"][0]).max() > 1e-3  # the track moves it
+    # RK4 at 50 µs inside the pythonfmu plant against the project's FMU: measured 4e-16 m
+    # and 7e-12 V
+    np.testing.assert_allclose(mapped["gap"], built_in["gap"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(mapped["u_coil"], built_in["u_coil"], rtol=0, atol=1e-9)

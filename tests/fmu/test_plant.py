@@ -104,10 +104,11 @@ def test_linearisation_matches_model_md(fmus: FmuPaths, tmp_path: Path, version:
     Ju = (f(x0, V=p.Vo + 1e-3) - f(x0, V=p.Vo - 1e-3)) / 2e-3
     Jd = (f(x0, zt_dot=1e-6) - f(x0, zt_dot=-1e-6)) / 2e-6
     plant.close()
-    # 1e-4 relative to each matrix's largest entry: central differences are good to ~1e-8 here
-    np.testing.assert_allclose(J, A, rtol=1e-4, atol=1e-4 * np.abs(A).max())
-    np.testing.assert_allclose(Ju, Bu, rtol=1e-4, atol=1e-4 * np.abs(Bu).max())
-    np.testing.assert_allclose(Jd, Bd, rtol=1e-4, atol=1e-4 * np.abs(Bd).max())
+    # relative to each matrix's largest entry: the central differences are measured good to
+    # 8e-11 (A), 5e-12 (Bu) and exact (Bd) here; 1e-8 leaves a margin of 100
+    np.testing.assert_allclose(J, A, rtol=1e-8, atol=1e-8 * np.abs(A).max())
+    np.testing.assert_allclose(Ju, Bu, rtol=1e-8, atol=1e-8 * np.abs(Bu).max())
+    np.testing.assert_allclose(Jd, Bd, rtol=1e-8, atol=1e-8 * np.abs(Bd).max())
     # the open-loop poles quoted in docs/model.md follow from the FMU's own Jacobian
     poles = np.sort_complex(np.linalg.eigvals(J))
     np.testing.assert_allclose(poles, [-18.90, 7.07 - 16.72j, 7.07 + 16.72j], atol=0.01)
