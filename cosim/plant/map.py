@@ -277,3 +277,19 @@ def _matrices(table: dict, where) -> LinearModel:
             raise PlantError(f"{where('linear_model', key)}: {key} must be numbers of shape "
                              f"{shape[0]}×{shape[1]}") from None
     return LinearModel(values["A"], values["Bu"], values["Bd"], values["C"], source="matrices")
+
+
+def sweepable_parameters(plant_map: str | Path, fmu: str | Path | None = None
+                         ) -> dict[str, str]:
+    """The names a sweep's plant.<name> may use for the mapped plant, each with the FMU
+    variable it sets: the FMU's own parameters, and the Table I name of each parameter the map
+    says is one (so "plant.Rc" sweeps the FMU's R_coil where the map has paper = "Rc")."""
+    from cosim.plant.check import inspect_plant
+
+    pm = load_plant_map(plant_map, fmu=fmu)
+    report = inspect_plant(pm.fmu, pm.plant, pm.interface)
+    if report.model_description is None:
+        raise PlantError(report.problems[0])
+    names = {v.name: v.name for v in report.model_description.modelVariables
+             if v.causality == "parameter" and v.variability != "constant"}
+    return names | {paper: name for name, paper in pm.paper_names.items() if paper != name}

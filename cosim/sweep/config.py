@@ -226,11 +226,33 @@ class _Parser:
 
     def plant_values(self, table: dict) -> dict[str, float]:
         for key, value in table.items():
-            if key not in PLANT_PARAMETERS:
-                raise self.fail(f"plant.{key}", "unknown plant parameter; the FMU's are "
-                                f"{', '.join(PLANT_PARAMETERS)} (Kb and Kf follow from them)")
+            self.plant_name(f"plant.{key}", key)
             self.value(f"plant.{key}", value, float)
-        return {k: float(v) for k, v in table.items()}
+        return {self.plant_name(f"plant.{k}", k): float(v) for k, v in table.items()}
+
+    def plant_name(self, key: str, name: str) -> str:
+        """The FMU parameter plant.<name> sets: one of the project plant's, or, with a plant
+        map, one of the mapped FMU's own or a Table I name the map gives one of them."""
+        run = self.data.get("run", {})
+        if not run.get("plant_map"):
+            if name not in PLANT_PARAMETERS:
+                raise self.fail(key, "unknown plant parameter; the FMU's are "
+                                f"{', '.join(PLANT_PARAMETERS)} (Kb and Kf follow from them)")
+            return name
+        if not hasattr(self, "_mapped_names"):
+            from cosim.errors import CosimError
+            from cosim.plant.map import sweepable_parameters
+
+            plant = run.get("plant")
+            try:
+                self._mapped_names = sweepable_parameters(
+                    self.base_dir / run["plant_map"], plant and self.base_dir / plant)
+            except CosimError as e:
+                raise self.fail("run.plant_map", str(e)) from None
+        if name not in self._mapped_names:
+            raise self.fail(key, f"unknown plant parameter; the mapped FMU's are "
+                            f"{', '.join(self._mapped_names)}")
+        return self._mapped_names[name]
 
     def factors(self, table: dict, prefix: str = "") -> tuple[Factor, ...]:
         found = []
@@ -246,6 +268,8 @@ class _Parser:
         key = f"factors.{address}"
         section, _, name = address.partition(".")
         kind = self.factor_kind(key, section, name)
+        if section == "plant":  # a Table I name of a mapped FMU's parameter: the FMU's name
+            address = f"plant.{self.plant_name(key, name)}"
         if isinstance(spec, list):
             if not spec:
                 raise self.fail(key, "has no values: give at least one")
@@ -292,9 +316,7 @@ class _Parser:
 
     def factor_kind(self, key: str, section: str, name: str) -> type:
         if section == "plant":
-            if name not in PLANT_PARAMETERS:
-                raise self.fail(key, "unknown plant parameter; the FMU's are "
-                                f"{', '.join(PLANT_PARAMETERS)}")
+            self.plant_name(key, name)
             return float
         if section == "controller":
             if name not in CONTROLLER_KEYS or name == "redesign":
