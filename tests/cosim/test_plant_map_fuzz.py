@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
@@ -24,7 +25,9 @@ KEYS = ["fmu", "interface", "linear_model", "isolate", "timeout_s", "voltage", "
 # the FMU's own variable names and units, so that mutations reach role and unit resolution and
 # the behavioural check (a real variable under the wrong role, a wrong unit, scale or sign)
 FMU_NAMES = ["G", "I", "Z_dot", "V_coil", "zt_dot", "M", "F", "B", "Z_ddot", "Rc", "Kf", "rtol",
-             "der(I)", "time"]
+             "der(I)", "time",
+             # MagLevUpMm's (tests/cosim/third_party), which declares no units: the map's count
+             "coil_kV", "w_rail_up", "load_t", "gap_mm", "current_mA", "v_up", "R_coil"]
 SCALARS = st.one_of(
     st.text(alphabet="abcdefGIV_z0.m/s ", max_size=8), st.integers(-3, 3),
     st.floats(allow_nan=True, allow_infinity=True), st.booleans(),
@@ -78,6 +81,16 @@ VALID = {
     "operating_point": {"gap": 0.015, "current": 10.0, "voltage": 100.0},
     "parameters": {"Rc": 10.0},
 }
+UP_VALID = {  # tests/plant_maps.py's UP_MAP
+    "plant": {"fmu": "UPFMU", "interface": "cs", "linear_model": "analytic"},
+    "inputs": {"voltage": {"name": "coil_kV", "unit": "kV"},
+               "rail_velocity": {"name": "w_rail_up", "scale": -1.0},
+               "mass": {"name": "load_t", "unit": "t"}},
+    "outputs": {"gap": {"name": "gap_mm", "unit": "mm"},
+                "current": {"name": "current_mA", "unit": "mA"},
+                "velocity": {"name": "v_up", "scale": -1.0}},
+    "parameters": {"R_coil": {"value": 10.0, "paper": "Rc"}},
+}
 
 
 @st.composite
@@ -93,7 +106,7 @@ def plant_maps(draw) -> str:
                   for s in draw(st.lists(st.sampled_from(SECTIONS), max_size=4, unique=True))}
     else:
         tables = {s: {k: dict(v) if isinstance(v, dict) else v for k, v in t.items()}
-                  for s, t in VALID.items()}
+                  for s, t in draw(st.sampled_from([VALID, UP_VALID])).items()}
         for _ in range(draw(st.integers(1, 3))):
             # a leaf of the valid map (a role table's entries included), or a new key
             leaves = [(t, k) for t in tables.values() for k in t if not isinstance(t[k], dict)]
@@ -125,17 +138,28 @@ def _render(tables: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write(folder: Path, text: str, fmu: Path) -> Path:
+@pytest.fixture(scope="session")
+def fmu_paths(fmus, tmp_path_factory) -> tuple[Path, Path]:
+    """The project's FMU, and MagLevUpMm.fmu built from tests/cosim/third_party."""
+    from pythonfmu.builder import FmuBuilder
+
+    folder = tmp_path_factory.mktemp("fuzz_up")
+    FmuBuilder.build_FMU(Path(__file__).parent / "third_party" / "MagLevUpMm.py", dest=folder)
+    return Path(fmus.fmi2), folder / "MagLevUpMm.fmu"
+
+
+def write(folder: Path, text: str, fmu_paths: tuple[Path, Path]) -> Path:
     path = folder / "map.toml"
-    path.write_text(text.replace('"FMU"', f'"{fmu}"'))
+    own, up = fmu_paths
+    path.write_text(text.replace('"FMU"', f'"{own}"').replace('"UPFMU"', f'"{up}"'))
     return path
 
 
-@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                  HealthCheck.function_scoped_fixture])
 @given(text=plant_maps())
-def test_any_map_of_a_real_fmu_resolves_or_its_problems_name_the_map(tmp_path, fmus, text):
-    path = write(tmp_path, text, fmus.fmi2)
+def test_any_map_of_a_real_fmu_resolves_or_its_problems_name_the_map(tmp_path, fmu_paths, text):
+    path = write(tmp_path, text, fmu_paths)
     try:
         pm = load_plant_map(path)
     except CosimError as e:  # a map that does not load: named, with its line where it has one
@@ -163,18 +187,19 @@ def test_any_map_of_a_real_fmu_resolves_or_its_problems_name_the_map(tmp_path, f
 @settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                 HealthCheck.function_scoped_fixture])
 @given(text=plant_maps())
-def test_check_plant_on_any_map_exits_0_1_or_2_without_a_traceback(tmp_path, fmus, text):
+def test_check_plant_on_any_map_exits_0_1_or_2_without_a_traceback(tmp_path, fmu_paths, text):
     # a subprocess, where an uncaught exception would print its traceback
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[2])}
-    path = write(tmp_path, text, fmus.fmi2)
+    path = write(tmp_path, text, fmu_paths)
     done = subprocess.run([sys.executable, "-m", "cosim", "check-plant", str(path)],
                           capture_output=True, text=True, timeout=120, env=env)
     assert done.returncode in (0, 1, 2), done.stdout + done.stderr
     assert "Traceback" not in done.stderr, done.stderr
 
 
-def test_the_unmutated_map_passes_so_the_mutations_meet_real_checks(tmp_path, fmus):
-    path = write(tmp_path, _render(VALID), fmus.fmi2)
+@pytest.mark.parametrize("valid", [VALID, UP_VALID], ids=["own", "up"])
+def test_the_unmutated_maps_pass_so_the_mutations_meet_real_checks(tmp_path, fmu_paths, valid):
+    path = write(tmp_path, _render(valid), fmu_paths)
     pm = load_plant_map(path)
     checked = preflight(pm, pm.interface)
     assert not checked.problems, checked.problems
