@@ -43,12 +43,14 @@ PLAUSIBLE = st.one_of(
                     st.sampled_from([*FMU_NAMES, -1.0, 1e3, "mm", "kV"]), min_size=1, max_size=3),
 )
 # a role as a user might map it: one of the FMU's variables, with or without a unit and scale
+ROLE_CHANGES = {
+    "scale": st.sampled_from([-1.0, 1e-3, 1e3, 1.01, 2.0]),
+    "unit": st.sampled_from(["m", "mm", "kV", "mV", "mA", "t", "lb", "N", "V", "m/s"]),
+    "offset": st.sampled_from([0.001, -1.0]),
+}
 ROLE_VALUES = st.one_of(
     st.sampled_from(FMU_NAMES),
-    st.fixed_dictionaries({"name": st.sampled_from(FMU_NAMES)}, optional={
-        "scale": st.sampled_from([-1.0, 1e-3, 1e3, 1.01, 2.0]),
-        "unit": st.sampled_from(["m", "mm", "kV", "mV", "mA", "t", "lb", "N", "V", "m/s"]),
-        "offset": st.sampled_from([0.001, -1.0])}),
+    st.fixed_dictionaries({"name": st.sampled_from(FMU_NAMES)}, optional=ROLE_CHANGES),
 )
 VALUES = st.one_of(
     SCALARS, st.lists(st.floats(-10, 10), max_size=4),
@@ -97,7 +99,7 @@ UP_VALID = {  # tests/plant_maps.py's UP_MAP
 def plant_maps(draw) -> str:
     """A valid map with a few entries changed, dropped or added (so that every check is
     reached), or now and then arbitrary sections, or not TOML at all."""
-    kind = draw(st.sampled_from(["roles"] * 4 + ["mutated"] * 4 + ["random", "text"]))
+    kind = draw(st.sampled_from(["roles"] * 6 + ["mutated"] * 3 + ["random", "text"]))
     if kind == "text":
         return draw(st.text(max_size=60))
     if kind == "random":
@@ -116,8 +118,11 @@ def plant_maps(draw) -> str:
                 leaves = [(t, k) for s, t in tables.items() if s in ("inputs", "outputs")
                           for k in t]
             table, key = draw(st.sampled_from(leaves))
-            if kind == "roles":
-                table[key] = draw(ROLE_VALUES)
+            if kind == "roles":  # another variable, or the same with another unit or scale
+                current = table[key]
+                name = current["name"] if isinstance(current, dict) else current
+                same = st.fixed_dictionaries({"name": st.just(name)}, optional=ROLE_CHANGES)
+                table[key] = draw(st.one_of(ROLE_VALUES, same, same))
                 continue
             action = draw(st.sampled_from(["replace"] * (5 if kind == "roles" else 2)
                                           + ["delete", "add"]))
@@ -155,7 +160,7 @@ def write(folder: Path, text: str, fmu_paths: tuple[Path, Path]) -> Path:
     return path
 
 
-@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                  HealthCheck.function_scoped_fixture])
 @given(text=plant_maps())
 def test_any_map_of_a_real_fmu_resolves_or_its_problems_name_the_map(tmp_path, fmu_paths, text):
