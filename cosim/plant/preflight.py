@@ -49,10 +49,24 @@ def located_problems(pm: PlantMap, report: PlantReport, kind: str) -> list[str]:
     return out
 
 
+def _shared_variables(pm: PlantMap) -> list[str]:
+    """Two roles on one FMU variable: one of them is a slip (the roles are distinct signals)."""
+    seen: dict[str, str] = {}
+    out = []
+    for section, roles in (("inputs", pm.plant.inputs()), ("outputs", pm.plant.outputs())):
+        for role, signal in roles.items():
+            if signal.name in seen:
+                out.append(f"{pm.line(section, role)}: the {role} role maps {signal.name!r}, "
+                           f"which the {seen[signal.name]} role maps already: give each role "
+                           "its own variable")
+            seen.setdefault(signal.name, role)
+    return out
+
+
 def preflight(pm: PlantMap, kind: str, report: PlantReport | None = None) -> Preflight:
     """The linear model a run of `pm` by `kind` designs from, and every problem on the way."""
     report = report or inspect_plant(pm.fmu, pm.plant, kind)
-    problems = located_problems(pm, report, kind)
+    problems = located_problems(pm, report, kind) + _shared_variables(pm)
     if problems:
         return Preflight(None, problems)
     result = Preflight(None)
@@ -72,8 +86,9 @@ def preflight(pm: PlantMap, kind: str, report: PlantReport | None = None) -> Pre
             pm.fmu, pm.plant, kind, result.model, roles,
             lambda role: pm.line("inputs" if role in pm.plant.inputs() else "outputs", role),
             design.Ms, isolate=pm.isolate)
-    except PlantError as e:
-        problem = str(e)
+    except PlantError as e:  # the FMU failed at the map's operating point
+        problem = (f"{pm.path.name}: {e}; the FMU fails at the operating point the map gives "
+                   "it: check the roles' units and scales and the [operating_point]")
     if problem:
         result.problems.append(problem)
     else:
