@@ -267,11 +267,11 @@ def mapped_plant(plant_map: str | Path, plant: str | Path | None = None,
     pm = load_plant_map(plant_map, fmu=plant)
     kind = interface or pm.interface
     checked = preflight(pm, kind)
+    for warning, line in checked.warnings:  # at the map's line, which Python's warning shows
+        warnings.warn_explicit(warning, PlantMapWarning, str(pm.path), line)
     if checked.problems:
         raise PlantError("; ".join(checked.problems))
-    for warning in checked.warnings:
-        warnings.warn(warning, PlantMapWarning, stacklevel=2)
-    return replace(pm, notes=tuple(checked.warnings + checked.notes)), kind, checked.model
+    return replace(pm, notes=tuple(checked.notes)), kind, checked.model
 
 
 def run(

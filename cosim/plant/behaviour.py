@@ -77,9 +77,11 @@ def check_behaviour(fmu: str | Path, interface: PlantInterface, kind: str,
                 "or mV?), or set [operating_point] voltage (and the parameters that decide it)")
     t = np.arange(STEPS + 1) * STEP_S
     rate = model.A[2]  # the model's gap rate: dG/dt = A[2]·x + Bu[2]·ΔV + Bd[2]·ż_t
+    # the velocity first: the voltage step leaves the rail at rest, so only the velocity enters
+    # its gap rate; the rail step's gap rate has the velocity's (small) response in it too
     for role, response, du, cause in (
-            ("rail_velocity", rail_x, (0.0, RAIL_STEP), "a rail velocity step"),
-            ("velocity", dv_x, (dv, 0.0), f"a {dv:.3g} V voltage step")):
+            ("velocity", dv_x, (dv, 0.0), f"a {dv:.3g} V voltage step"),
+            ("rail_velocity", rail_x, (0.0, RAIL_STEP), "a rail velocity step")):
         moved = response[-1, 2] - response[0, 2]
         expected = (np.trapezoid(response @ rate, t)
                     + (model.Bu[2, 0] * du[0] + model.Bd[2, 0] * du[1]) * t[-1])

@@ -8,6 +8,7 @@ check of the map against that model (cosim.plant.behaviour).
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 
 from controllers import LinearModel, paper_model
@@ -26,7 +27,8 @@ class Preflight:
     model: LinearModel | None
     problems: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)  # what the run does, said in check-plant
-    warnings: list[str] = field(default_factory=list)  # said by the run too
+    # said by the run too, as a PlantMapWarning at the map's line: (message, line number)
+    warnings: list[tuple[str, int]] = field(default_factory=list)
 
 
 def located_problems(pm: PlantMap, report: PlantReport, kind: str) -> list[str]:
@@ -98,6 +100,14 @@ def preflight(pm: PlantMap, kind: str, report: PlantReport | None = None) -> Pre
     return result
 
 
+def _warn(result: Preflight, pm: PlantMap, at: tuple[str, str], message: str) -> None:
+    """A warning for the run (at its map line) and the note check-plant prints."""
+    where = pm.line(*at)
+    number = re.search(r", line (\d+)$", where)
+    result.warnings.append((message, int(number.group(1)) if number else 0))
+    result.notes.append(f"warning: {where}: {message}")
+
+
 def _linear_model(pm: PlantMap, kind: str, interfaces: list[str], result: Preflight
                   ) -> LinearModel | None:
     source = pm.linear_model
@@ -106,10 +116,10 @@ def _linear_model(pm: PlantMap, kind: str, interfaces: list[str], result: Prefli
         source = ("matrices" if pm.matrices is not None else "fmu" if "me" in interfaces
                   else "identify")
         if source == "identify":
-            result.warnings.append(
-                f"{pm.line('plant', 'linear_model')}: linear_model = \"auto\": {fmu} has no "
-                "Model Exchange interface to linearise, so the linear model is identified "
-                "from short experiments on it (linear_model = \"identify\")")
+            _warn(result, pm, ("plant", "linear_model"),
+                  f"linear_model = \"auto\": {fmu} has no Model Exchange interface to "
+                  "linearise, so the linear model is identified from short experiments on it "
+                  "(linear_model = \"identify\")")
     if source == "fmu" and "me" not in interfaces:
         result.problems.append(
             f"{pm.line('plant', 'linear_model')}: linear_model = \"fmu\" linearises the FMU's "
@@ -132,13 +142,13 @@ def _linear_model(pm: PlantMap, kind: str, interfaces: list[str], result: Prefli
     else:
         unknown = pm.unknown_to_design()
         if unknown:
-            result.warnings.append(
-                f"{pm.line('parameters', unknown[0])}: {', '.join(unknown)} "
-                f"{'is' if len(unknown) == 1 else 'are'} set on the FMU, but the analytic design "
-                "cannot know which of the paper's parameters "
-                f"{'it is' if len(unknown) == 1 else 'they are'} and designs with Table I's "
-                "values: say it, e.g. R_coil = { value = 12.0, paper = \"Rc\" } (Table I: "
-                f"{', '.join(PAPER.as_dict())}), or use linear_model = \"identify\"")
+            one = len(unknown) == 1
+            _warn(result, pm, ("parameters", unknown[0]),
+                  f"{', '.join(unknown)} {'is' if one else 'are'} set on the FMU, but the "
+                  "analytic design cannot know which of the paper's parameters "
+                  f"{'it is' if one else 'they are'} and designs with Table I's "
+                  "values: say it, e.g. R_coil = { value = 12.0, paper = \"Rc\" } (Table I: "
+                  f"{', '.join(PAPER.as_dict())}), or use linear_model = \"identify\"")
         model = paper_model(design)
         changed = {k: v for k, v in design.as_dict().items() if v != PAPER.as_dict()[k]}
         values = ", ".join(f"{k} = {v:g}" for k, v in changed.items())

@@ -77,7 +77,7 @@ def check_plant_command(target: Path, interface: str | None) -> int:
 
         checked = preflight(pm, kind, report)
         report.problems += checked.problems
-        notes = [f"warning: {w}" for w in checked.warnings] + checked.notes
+        notes = checked.notes
     print(render(report, kind, load))
     if notes:
         print("\n".join(["", *notes]))

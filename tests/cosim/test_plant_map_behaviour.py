@@ -182,9 +182,11 @@ def test_parameters_with_paper_names_reach_the_design_and_summary(up_folder, tmp
 
 def test_an_analytic_design_that_cannot_know_a_parameter_warns(up_folder):
     path = up_map(up_folder, tail="[parameters]\nL_leak = 0.12\n", name="lleak.toml")
-    with pytest.warns(PlantMapWarning, match=r"lleak.toml, line \d+: L_leak is set on the FMU, "
-                      r"but the analytic design cannot know"):
+    with pytest.warns(PlantMapWarning, match=r"^L_leak is set on the FMU, but the analytic "
+                      r"design cannot know") as caught:
         r = run(plant_map=path, controller="lqr", scenario="none", stop_s=0.1, plot=False)
+    # shown at the map's line (Python's warning display prints that line of the map)
+    assert (caught[0].filename, caught[0].lineno) == (str(path), 16)
     assert r.config["design_parameters"]["Lc"] == PAPER.Lc
     assert r.config["fmu_parameters"] == {"L_leak": 0.12}
     checked = cli("check-plant", str(path))
