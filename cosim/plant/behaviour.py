@@ -91,7 +91,9 @@ def check_behaviour(fmu: str | Path, interface: PlantInterface, kind: str,
                     f"its mapped velocities say {expected:.3g} m (through the linear model's "
                     f"gap rate dG/dt = {rate[1]:+g}·ż {model.Bd[2, 0]:+g}·ż_t; docs/model.md: "
                     "ż and ż_t positive downward): "
-                    + _fix(role, roles[role], signals[role], ratio, positive="downward"))
+                    # the mapped velocity is 1/ratio times what the gap says it is
+                    + _fix(role, roles[role], signals[role], 1 / ratio if ratio else math.inf,
+                           positive="downward"))
     phi = _discrete(model)
     predicted = np.zeros((STEPS + 1, 3))
     for k in range(STEPS):
