@@ -68,7 +68,8 @@ WRONG_MAPS = {
         ["line 14: velocity (FMU variable 'v_up')", "opposite sign",
          "is its velocity positive upward? try scale = -1"]),
     "velocity scaled 1000 times": (
-        ('velocity = { name = "v_up", scale = -1.0 }', 'velocity = { name = "v_up", scale = -1e3 }'),
+        ('velocity = { name = "v_up", scale = -1.0 }',
+         'velocity = { name = "v_up", scale = -1e3 }'),
         ["line 14: velocity (FMU variable 'v_up')", "1000 times what it should be"]),
     "rail velocity sign": (
         ('rail_velocity = { name = "w_rail_up", scale = -1.0 }', 'rail_velocity = "w_rail_up"'),
