@@ -256,9 +256,12 @@ def _copy(events: list | None) -> list | None:
 
 
 def mapped_plant(plant_map: str | Path, plant: str | Path | None = None,
-                 interface: str | None = None) -> tuple[PlantMap, str, LinearModel]:
+                 interface: str | None = None, isolate: bool | None = None
+                 ) -> tuple[PlantMap, str, LinearModel]:
     """A plant map, the interface to run it by, and the linear model to design from; every
-    problem check-plant reports (cosim.plant.preflight) is a PlantError here, before any run."""
+    problem check-plant reports (cosim.plant.preflight) is a PlantError here, before any run.
+    isolate: run the preflight's experiments in a child process (default: the map's isolate),
+    as the run will run the FMU, so that a crash in them cannot take the master down."""
     import warnings
 
     from cosim.errors import PlantError
@@ -266,7 +269,7 @@ def mapped_plant(plant_map: str | Path, plant: str | Path | None = None,
 
     pm = load_plant_map(plant_map, fmu=plant)
     kind = interface or pm.interface
-    checked = preflight(pm, kind)
+    checked = preflight(pm, kind, isolate=pm.isolate if isolate is None else isolate)
     for warning, line in checked.warnings:  # at the map's line, which Python's warning shows
         warnings.warn_explicit(warning, PlantMapWarning, str(pm.path), line)
     if checked.problems:
@@ -314,7 +317,7 @@ def run(
         "plant", "interface", "rtol", "plant_map", "isolate", "timeout_s"))
     options = {k: o[k] for k in options}
     if plant_map is not None:
-        pm, kind, model = mapped_plant(plant_map, plant, interface)
+        pm, kind, model = mapped_plant(plant_map, plant, interface, isolate)
         options = {"model": model, "design_parameters": pm.design_parameters(), **options}
         opened = open_plant(pm.fmu, kind, rtol, plant_interface=pm.plant,
                             isolate=pm.isolate if isolate is None else isolate,

@@ -75,6 +75,13 @@ def check_behaviour(fmu: str | Path, interface: PlantInterface, kind: str,
                 f"{dv:.3g} V step moves it: the FMU receives another voltage than the one that "
                 "holds it. Check the voltage role's unit and scale (is the FMU's voltage in kV "
                 "or mV?), or set [operating_point] voltage (and the parameters that decide it)")
+    for role, response, cause in (("voltage", dv_x, f"a {dv:.3g} V voltage step"),
+                                  ("rail_velocity", rail_x, "a rail velocity step")):
+        if not np.any(response):
+            return (f"{where(role)}: after {cause} the FMU's gap, current and velocity are "
+                    "exactly what they are without it: the FMU does not respond to this input."
+                    " Map the input its dynamics use (or, for a stand-in FMU that is no plant, "
+                    "set behaviour_check = false in [plant])")
     t = np.arange(STEPS + 1) * STEP_S
     rate = model.A[2]  # the model's gap rate: dG/dt = A[2]·x + Bu[2]·ΔV + Bd[2]·ż_t
     # the velocity first: the voltage step leaves the rail at rest, so only the velocity enters
@@ -102,8 +109,8 @@ def check_behaviour(fmu: str | Path, interface: PlantInterface, kind: str,
         moved, expected = dv_x[-1, state], predicted[-1, state]
         ratio = moved / expected if expected else math.inf
         if not 1 / MODEL_FACTOR <= ratio <= MODEL_FACTOR:
-            what = ("current" if state == 0 else "velocity")
-            unit = UNITS["current" if state == 0 else "velocity"]
+            what = "current" if state == 0 else "velocity"
+            unit = UNITS[what]
             fix = (_fix("voltage", roles["voltage"], signals["voltage"], ratio, positive=None)
                    if state == 0 else
                    "the design's linear model does not describe this FMU: use linear_model = "

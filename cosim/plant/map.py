@@ -6,6 +6,7 @@
     linear_model = "auto"          # auto | fmu | analytic | matrices (see below)
     isolate = false                # true: run the FMU in a child process (crash isolation)
     timeout_s = 10.0               # with isolate: the longest one FMI call may take
+    behaviour_check = true         # false: skip cosim.plant.behaviour (a stand-in FMU, say)
     [inputs]
     voltage = "V_in"               # absolute coil voltage
     rail_velocity = "vr"
@@ -20,6 +21,7 @@
     voltage = 100.0
     [parameters]                   # optional start values set before initialisation
     R_coil = { value = 12.0, paper = "Rc" }    # paper: which Table I parameter it is
+    fault = { value = 1.0, paper = "none" }    # none: not one of the paper's (no warning)
     Rc = 10.0                      # a Table I name is that parameter already
     [linear_model]                 # optional: x = [i, ż, gap − Go], u = V − Vo, d = ż_t
     A = [[...], [...], [...]]
@@ -50,7 +52,7 @@ from fmu.parameters import PAPER, PlantParameters
 
 LINEAR_MODEL_SOURCES = ("auto", "fmu", "identify", "analytic", "matrices")
 SECTIONS = {
-    "plant": {"fmu", "interface", "linear_model", "isolate", "timeout_s"},
+    "plant": {"fmu", "interface", "linear_model", "isolate", "timeout_s", "behaviour_check"},
     "inputs": set(INPUT_ROLES),
     "outputs": set(OUTPUT_ROLES),
     "operating_point": {"gap", "current", "voltage"},
@@ -60,6 +62,7 @@ SECTIONS = {
 REQUIRED_ROLES = {"inputs": ("voltage", "rail_velocity"), "outputs": OUTPUT_ROLES}
 SIGNAL_KEYS = {"name", "scale", "offset", "unit"}
 PARAMETER_KEYS = {"value", "paper"}
+NOT_IN_PAPER = "none"  # paper = "none": a parameter that is none of Table I's (a fault switch)
 
 
 @dataclass(frozen=True)
@@ -72,8 +75,10 @@ class PlantMap:
     matrices: LinearModel | None
     isolate: bool = False
     timeout_s: float | None = None
+    behaviour_check: bool = True
     # the FMU's parameter -> the Table I parameter it is (its own name where that is one)
     paper_names: dict[str, str] = field(default_factory=dict)
+    not_in_paper: frozenset[str] = frozenset()  # paper = "none": not a physical parameter
     # "section.key" -> "map.toml, line N", so that a problem found later names its line
     lines: dict[str, str] = field(default_factory=dict)
     # what preparing a run said (cosim.plant.preflight), kept for summary.json
@@ -89,7 +94,8 @@ class PlantMap:
     def unknown_to_design(self) -> list[str]:
         """The FMU parameters the map sets without saying which Table I parameter they are:
         an analytic design cannot take them into account."""
-        return [k for k in self.plant.parameters if k not in self.paper_names]
+        return [k for k in self.plant.parameters
+                if k not in self.paper_names and k not in self.not_in_paper]
 
     def line(self, section: str, key: str | None = None) -> str:
         """Where `key` of [section] is in the map (its section, or the file, if not there)."""
@@ -151,6 +157,10 @@ def load_plant_map(path: str | Path, fmu: str | Path | None = None) -> PlantMap:
     isolate = plant.get("isolate", False)
     if not isinstance(isolate, bool):
         raise PlantError(f"{where('plant', 'isolate')}: isolate must be true or false")
+    behaviour_check = plant.get("behaviour_check", True)
+    if not isinstance(behaviour_check, bool):
+        raise PlantError(f"{where('plant', 'behaviour_check')}: behaviour_check must be true or "
+                         "false")
     timeout_s = plant.get("timeout_s")
     if timeout_s is not None and (isinstance(timeout_s, bool)
                                   or not isinstance(timeout_s, int | float) or timeout_s <= 0):
@@ -175,7 +185,7 @@ def load_plant_map(path: str | Path, fmu: str | Path | None = None) -> PlantMap:
         for role, spec in table.items():
             signals[role] = _signal(spec, where(section, role), role)
 
-    parameters, paper_names = _parameters(data.get("parameters", {}), where)
+    parameters, paper_names, none_of_paper = _parameters(data.get("parameters", {}), where)
     design = PAPER.with_values(**{paper_names[k]: v for k, v in parameters.items()
                                   if k in paper_names})
     op = data.get("operating_point", {})
@@ -201,14 +211,17 @@ def load_plant_map(path: str | Path, fmu: str | Path | None = None) -> PlantMap:
     return PlantMap(path=path, fmu=fmu_path, interface=interface, plant=plant_interface,
                     linear_model=source, matrices=matrices, isolate=isolate,
                     timeout_s=None if timeout_s is None else float(timeout_s),
-                    paper_names=paper_names, lines=lines)
+                    paper_names=paper_names, not_in_paper=frozenset(none_of_paper),
+                    lines=lines, behaviour_check=behaviour_check)
 
 
-def _parameters(table: dict, where) -> tuple[dict[str, float], dict[str, str]]:
-    """[parameters]: FMU name -> value, and FMU name -> the Table I parameter it is."""
+def _parameters(table: dict, where) -> tuple[dict[str, float], dict[str, str], set[str]]:
+    """[parameters]: FMU name -> value, FMU name -> the Table I parameter it is, and the names
+    the map says are none of them."""
     table_i = PAPER.as_dict()
     values: dict[str, float] = {}
     paper: dict[str, str] = {}
+    none_of_paper: set[str] = set()
     for name, spec in table.items():
         at = where("parameters", name)
         if isinstance(spec, dict):
@@ -220,22 +233,25 @@ def _parameters(table: dict, where) -> tuple[dict[str, float], dict[str, str]]:
             if "value" not in spec:
                 raise PlantError(f"{at}: parameter {name} needs value = <number>")
             value, paper_name = spec["value"], spec.get("paper")
-            if paper_name is not None and paper_name not in table_i:
+            if paper_name is not None and paper_name not in (*table_i, NOT_IN_PAPER):
                 raise PlantError(f"{at}: paper = {paper_name!r} of parameter {name} is not a "
-                                 f"Table I parameter; known: {', '.join(table_i)}")
+                                 f"Table I parameter; known: {', '.join(table_i)}, or "
+                                 f"\"{NOT_IN_PAPER}\" for one that is none of them")
         else:
             value, paper_name = spec, name if name in table_i else None
         if not isinstance(value, int | float) or isinstance(value, bool) or not (
                 float(value) == float(value) and abs(float(value)) != float("inf")):
             raise PlantError(f"{at}: parameter {name} must be a finite number")
-        if paper_name is not None:
+        if paper_name == NOT_IN_PAPER:
+            none_of_paper.add(name)
+        elif paper_name is not None:
             twice = [k for k, p in paper.items() if p == paper_name]
             if twice:
                 raise PlantError(f"{at}: parameter {name} and {twice[0]} are both Table I's "
                                  f"{paper_name}: give paper = \"{paper_name}\" to one of them")
             paper[name] = paper_name
         values[name] = float(value)
-    return values, paper
+    return values, paper, none_of_paper
 
 
 def _signal(spec, where: str, role: str) -> Signal:

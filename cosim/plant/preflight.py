@@ -65,8 +65,12 @@ def _shared_variables(pm: PlantMap) -> list[str]:
     return out
 
 
-def preflight(pm: PlantMap, kind: str, report: PlantReport | None = None) -> Preflight:
-    """The linear model a run of `pm` by `kind` designs from, and every problem on the way."""
+def preflight(pm: PlantMap, kind: str, report: PlantReport | None = None,
+              isolate: bool | None = None) -> Preflight:
+    """The linear model a run of `pm` by `kind` designs from, and every problem on the way.
+    isolate: run the experiments (identification, behavioural check) in a child process
+    (default: as the map says), where a crash of the FMU is a problem, not the end."""
+    isolate = pm.isolate if isolate is None else isolate
     report = report or inspect_plant(pm.fmu, pm.plant, kind)
     problems = located_problems(pm, report, kind) + _shared_variables(pm)
     if problems:
@@ -74,11 +78,15 @@ def preflight(pm: PlantMap, kind: str, report: PlantReport | None = None) -> Pre
     result = Preflight(None)
     design = pm.design_parameters()
     try:
-        result.model = _linear_model(pm, kind, report.interfaces, result)
+        result.model = _linear_model(pm, kind, report.interfaces, result, isolate)
     except PlantError as e:
         result.problems.append(str(e))
         return result
     if result.model is None:
+        return result
+    if not pm.behaviour_check:
+        result.notes.append(f"behavioural check: skipped ({pm.line('plant', 'behaviour_check')}:"
+                            " behaviour_check = false)")
         return result
     from cosim.plant.behaviour import check_behaviour
 
@@ -87,7 +95,7 @@ def preflight(pm: PlantMap, kind: str, report: PlantReport | None = None) -> Pre
         problem = check_behaviour(
             pm.fmu, pm.plant, kind, result.model, roles,
             lambda role: pm.line("inputs" if role in pm.plant.inputs() else "outputs", role),
-            design.Ms, isolate=pm.isolate)
+            design.Ms, isolate=isolate)
     except PlantError as e:  # the FMU failed at the map's operating point
         problem = (f"{pm.path.name}: {e}; the FMU fails at the operating point the map gives "
                    "it: check the roles' units and scales and the [operating_point]")
@@ -108,8 +116,8 @@ def _warn(result: Preflight, pm: PlantMap, at: tuple[str, str], message: str) ->
     result.notes.append(f"warning: {where}: {message}")
 
 
-def _linear_model(pm: PlantMap, kind: str, interfaces: list[str], result: Preflight
-                  ) -> LinearModel | None:
+def _linear_model(pm: PlantMap, kind: str, interfaces: list[str], result: Preflight,
+                  isolate: bool) -> LinearModel | None:
     source = pm.linear_model
     fmu = pm.fmu.name
     if source == "auto":
@@ -138,7 +146,7 @@ def _linear_model(pm: PlantMap, kind: str, interfaces: list[str], result: Prefli
     elif source == "identify":
         from cosim.plant.identify import identify
 
-        model = identify(pm.fmu, pm.plant, kind, design.Ms, isolate=pm.isolate)
+        model = identify(pm.fmu, pm.plant, kind, design.Ms, isolate=isolate)
     else:
         unknown = pm.unknown_to_design()
         if unknown:
@@ -148,7 +156,8 @@ def _linear_model(pm: PlantMap, kind: str, interfaces: list[str], result: Prefli
                   "analytic design cannot know which of the paper's parameters "
                   f"{'it is' if one else 'they are'} and designs with Table I's "
                   "values: say it, e.g. R_coil = { value = 12.0, paper = \"Rc\" } (Table I: "
-                  f"{', '.join(PAPER.as_dict())}), or use linear_model = \"identify\"")
+                  f"{', '.join(PAPER.as_dict())}; paper = \"none\" for none of them), or use "
+                  "linear_model = \"identify\"")
         model = paper_model(design)
         changed = {k: v for k, v in design.as_dict().items() if v != PAPER.as_dict()[k]}
         values = ", ".join(f"{k} = {v:g}" for k, v in changed.items())

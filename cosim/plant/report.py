@@ -75,7 +75,7 @@ def check_plant_command(target: Path, interface: str | None) -> int:
     if pm is not None and report.ok:  # what a run meets next: its linear model, the behaviour
         from cosim.plant.preflight import preflight
 
-        checked = preflight(pm, kind, report)
+        checked = preflight(pm, kind, report, isolate=True)  # the checker survives a crash
         report.problems += checked.problems
         notes = checked.notes
     print(render(report, kind, load))

@@ -196,9 +196,15 @@ def test_cli_isolated_crash_exits_1_and_keeps_a_truncated_result(faulty, tmp_pat
     import subprocess
     import sys
 
-    parameters = "\n".join(f"{k} = {v}" for k, v in fault_parameters("segfault", FAULT_S).items())
     plant_map = tmp_path / "faulty.toml"
-    plant_map.write_text(project_map(faulty.fmu, plant="isolate = true" if how == "map" else "",
+    # A stand-in that holds its equilibrium whatever its inputs: no identification (its fault
+    # at FAULT_S would end the experiments, a clean refusal, before the run this test is about)
+    # and no behavioural check (it has no plant's behaviour); its switches are no Table I ones
+    plant = ('linear_model = "analytic"\nbehaviour_check = false\n'
+             + ("isolate = true" if how == "map" else ""))
+    parameters = "\n".join(f'{k} = {{ value = {v}, paper = "none" }}'
+                           for k, v in fault_parameters("segfault", FAULT_S).items())
+    plant_map.write_text(project_map(faulty.fmu, plant=plant,
                                      tail=f"[parameters]\n{parameters}\n"))
     out = tmp_path / "run"
     args = ["run", "--plant-map", str(plant_map), "--scenario", "none", "--stop", "0.1",

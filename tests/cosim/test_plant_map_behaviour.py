@@ -231,3 +231,54 @@ def test_a_regression_case_through_a_kv_map_is_the_built_in_plant(fmus, up_folde
     # and 7e-12 V
     np.testing.assert_allclose(mapped["gap"], built_in["gap"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(mapped["u_coil"], built_in["u_coil"], rtol=0, atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def stand_in(tmp_path_factory):
+    """tests/faults' stand-in FMU: the project's names, CS only, its equilibrium held whatever
+    its inputs, and a fault (a segfault from 50 ms on) when its parameters say so."""
+    from faults import fault_fmus_in
+
+    return fault_fmus_in(tmp_path_factory.mktemp("stand_in")).fmu
+
+
+def stand_in_map(folder: Path, fmu: Path, plant: str = "", parameters: str = "") -> Path:
+    path = folder / "stand_in.toml"
+    path.write_text(project_map(fmu, plant=plant, tail=f"[parameters]\n{parameters}\n"))
+    return path
+
+
+def test_an_fmu_that_does_not_respond_is_named_by_the_input(stand_in, tmp_path):
+    path = stand_in_map(tmp_path, stand_in, plant='linear_model = "analytic"')
+    with pytest.raises(PlantError, match=r"stand_in.toml, line 5: voltage \(FMU variable "
+                       r"'V_coil'\): .* the FMU does not respond to this input"):
+        run(plant_map=path, stop_s=0.1, plot=False)
+    # a stand-in that is no plant may skip the check, and says so
+    path = stand_in_map(tmp_path, stand_in,
+                        plant='linear_model = "analytic"\nbehaviour_check = false')
+    r = run(plant_map=path, scenario="none", stop_s=0.1, plot=False)
+    assert any("behavioural check: skipped" in n for n in r.config["plant_map_notes"])
+
+
+def test_a_crash_in_the_identification_is_a_refusal_not_the_end(stand_in, tmp_path):
+    # a CS-only FMU under auto is identified; it segfaults 50 ms into the experiments
+    parameters = ('fault = { value = 1.0, paper = "none" }\n'
+                  'fault_time = { value = 0.05, paper = "none" }')
+    path = stand_in_map(tmp_path, stand_in, parameters=parameters)
+    checked = cli("check-plant", str(path))
+    assert checked.returncode == 1 and "Traceback" not in checked.stderr
+    assert "failed in identification" in checked.stdout and "SIGSEGV" in checked.stdout
+    out = tmp_path / "out"
+    ran = cli("run", "--plant-map", str(path), "--isolate", "--no-plot", "--out", str(out))
+    assert ran.returncode != 0 and ran.returncode > 0  # the master did not crash
+    assert "failed in identification" in ran.stderr and "SIGSEGV" in ran.stderr
+    assert "Traceback" not in ran.stderr and not (out / "summary.json").exists()
+
+
+def test_a_parameter_that_is_none_of_the_papers_is_not_warned_about(up_folder):
+    path = up_map(up_folder, tail='[parameters]\nL_leak = { value = 0.1, paper = "none" }\n',
+                  name="none.toml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", PlantMapWarning)
+        r = run(plant_map=path, controller="lqr", scenario="none", stop_s=0.1, plot=False)
+    assert r.config["fmu_parameters"] == {"L_leak": 0.1}
