@@ -181,8 +181,8 @@ def test_any_map_of_a_real_fmu_resolves_or_its_problems_name_the_map(tmp_path, f
                    for p in checked.problems), (role, checked.problems)
     if checked.problems:
         assert all(isinstance(p, str) and p for p in checked.problems)
-        if checked.model is not None:  # the behavioural check's: names the map (a role's line,
-            assert checked.problems[-1].startswith("map.toml"), checked.problems  # if one)
+        if checked.model is not None:  # the behavioural check's: it names the map
+            assert checked.problems[-1].startswith("map.toml"), checked.problems
     else:  # a map that passes: roles resolved, a finite model, the behaviour checked
         assert all(r.value_reference is not None for r in report.roles)
         assert all(np.isfinite(getattr(checked.model, m)).all() for m in ("A", "Bu", "Bd"))
