@@ -99,6 +99,12 @@ def preflight(pm: PlantMap, kind: str, report: PlantReport | None = None,
     except PlantError as e:  # the FMU failed at the map's operating point
         problem = (f"{pm.path.name}: {e}; the FMU fails at the operating point the map gives "
                    "it: check the roles' units and scales and the [operating_point]")
+    unknown = pm.unknown_to_design()
+    if problem and unknown and result.model.source.startswith("analytic"):
+        # a parameter the design cannot place changes the plant it was designed for
+        problem += (f"; the map also sets {', '.join(unknown)} on the FMU, which the analytic "
+                    "design cannot place: if it is a Table I parameter, say which "
+                    "(paper = \"...\"), so that the design and the operating point use it")
     if problem:
         result.problems.append(problem)
     else:

@@ -282,3 +282,12 @@ def test_a_parameter_that_is_none_of_the_papers_is_not_warned_about(up_folder):
         warnings.simplefilter("error", PlantMapWarning)
         r = run(plant_map=path, controller="lqr", scenario="none", stop_s=0.1, plot=False)
     assert r.config["fmu_parameters"] == {"L_leak": 0.1}
+
+
+def test_a_changed_parameter_the_design_cannot_place_is_named_with_the_problem(up_folder):
+    # R_coil = 12 without its paper name: the FMU needs 120 V, the design's Vo stays 100 V
+    path = up_map(up_folder, tail="[parameters]\nR_coil = 12.0\n", name="rc12-unplaced.toml")
+    with pytest.warns(PlantMapWarning), pytest.raises(
+            PlantError, match=r"line 7: voltage .* current drifts .*the map also sets R_coil on "
+            r"the FMU, which the analytic design cannot place"):
+        run(plant_map=path, stop_s=0.1, plot=False)
