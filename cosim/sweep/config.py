@@ -252,7 +252,14 @@ class _Parser:
         if name not in self._mapped_names:
             raise self.fail(key, f"unknown plant parameter; the mapped FMU's are "
                             f"{', '.join(self._mapped_names)}")
-        return self._mapped_names[name]
+        variable = self._mapped_names[name]
+        if self.data.get("controller", {}).get("redesign") is True and (
+                variable not in PLANT_PARAMETERS):
+            # a redesign takes the perturbed values as Table I's, by the FMU's names
+            raise self.fail(key, f"controller.redesign = true redesigns with Table I's "
+                            f"parameters, and the FMU's {variable} is none of them by name: "
+                            "sweep without redesign")
+        return variable
 
     def factors(self, table: dict, prefix: str = "") -> tuple[Factor, ...]:
         found = []

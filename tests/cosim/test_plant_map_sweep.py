@@ -51,3 +51,11 @@ def test_a_name_the_mapped_fmu_has_not_is_refused_before_any_run(tmp_path, up_fm
                        r"mapped FMU's are R_coil, L_leak, .*grav"):
         run_sweep(path, out_dir=tmp_path / "out", workers=1, progress=None, plot=False)
     assert not (tmp_path / "out" / "journal.jsonl").exists()
+
+
+def test_a_redesign_over_a_parameter_not_named_as_in_table_i_is_refused(tmp_path, up_fmu):
+    path = sweep_folder(tmp_path, up_fmu, "plant.Rc", paper=True)
+    path.write_text(path.read_text() + "[controller]\nredesign = true\n")
+    with pytest.raises(ConfigError, match=r"factors.plant.Rc: controller.redesign = true "
+                       r"redesigns with Table I's parameters, and the FMU's R_coil"):
+        load_config(path)
