@@ -100,7 +100,9 @@ def check_behaviour(fmu: str | Path, interface: PlantInterface, kind: str,
                     "ż and ż_t positive downward): "
                     # the mapped velocity is 1/ratio times what the gap says it is
                     + _fix(role, roles[role], signals[role], 1 / ratio if ratio else math.inf,
-                           positive="downward"))
+                           positive="downward")
+                    + ("; or the [linear_model] matrices' gap row (A's third row, Bd's third "
+                       "entry) is wrong" if model.source == "matrices" else ""))
     phi = _discrete(model)
     predicted = np.zeros((STEPS + 1, 3))
     for k in range(STEPS):
