@@ -105,5 +105,5 @@ def identify(fmu: str | Path, interface: PlantInterface, kind: str, mass_kg: flo
     return LinearModel(
         A=continuous[:3, :3], Bu=continuous[:3, 3:4], Bd=continuous[:3, 4:5],
         C=np.array([[0.0, 0.0, 1.0]]),
-        source=(f"identify ({what}; discrete model converted to continuous time; fit "
-                f"{', '.join(f'{s} {f:.6f}' for s, f in zip(STATES, fit, strict=True))})"))
+        source=(f"identify ({what}; discrete model converted to continuous time; fit R² "
+                f"{', '.join(f'{s} 1 − {1 - f:.1e}' for s, f in zip(STATES, fit, strict=True))})"))
