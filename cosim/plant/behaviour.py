@@ -102,7 +102,10 @@ def check_behaviour(fmu: str | Path, interface: PlantInterface, kind: str,
                     + _fix(role, roles[role], signals[role], 1 / ratio if ratio else math.inf,
                            positive="downward")
                     + ("; or the [linear_model] matrices' gap row (A's third row, Bd's third "
-                       "entry) is wrong" if model.source == "matrices" else ""))
+                       "entry) is wrong" if model.source == "matrices" else
+                       "; or, if the FMU's physics is not the paper's (docs/model.md), design "
+                       "from its own behaviour: linear_model = \"identify\""
+                       if model.source.startswith("analytic") else ""))
     phi = _discrete(model)
     predicted = np.zeros((STEPS + 1, 3))
     for k in range(STEPS):
