@@ -37,17 +37,17 @@ def run_experiments(fmu: str | Path, interface: PlantInterface, kind: str,
     input deviations. isolate: in a child process, as a map with isolate = true runs."""
     op = interface.operating_point
     u0 = np.array([op.voltage_V, 0.0, mass_kg])
-    if isolate:
-        from cosim.plant.isolated import IsolatedPlant
-
-        plant = IsolatedPlant(fmu, interface, kind=kind, instance_name="experiment")
-    else:
-        from cosim.plant.adapter import FmuPlant
-
-        plant = FmuPlant(fmu, interface, kind=kind, instance_name="experiment")
     results, start = [], None
     t = 0.0
     try:
+        if isolate:
+            from cosim.plant.isolated import IsolatedPlant
+
+            plant = IsolatedPlant(fmu, interface, kind=kind, instance_name="experiment")
+        else:
+            from cosim.plant.adapter import FmuPlant
+
+            plant = FmuPlant(fmu, interface, kind=kind, instance_name="experiment")
         with plant:
             for n, du in enumerate(deviations):
                 if n:
