@@ -230,11 +230,40 @@ class _Parser:
 
     def plant_values(self, table: dict) -> dict[str, float]:
         for key, value in table.items():
-            if key not in PLANT_PARAMETERS:
-                raise self.fail(f"plant.{key}", "unknown plant parameter; the FMU's are "
-                                f"{', '.join(PLANT_PARAMETERS)} (Kb and Kf follow from them)")
+            self.plant_name(f"plant.{key}", key)
             self.value(f"plant.{key}", value, float)
-        return {k: float(v) for k, v in table.items()}
+        return {self.plant_name(f"plant.{k}", k): float(v) for k, v in table.items()}
+
+    def plant_name(self, key: str, name: str) -> str:
+        """The FMU parameter plant.<name> sets: one of the project plant's, or, with a plant
+        map, one of the mapped FMU's own or a Table I name the map gives one of them."""
+        run = self.data.get("run", {})
+        if not run.get("plant_map"):
+            if name not in PLANT_PARAMETERS:
+                raise self.fail(key, "unknown plant parameter; the FMU's are "
+                                f"{', '.join(PLANT_PARAMETERS)} (Kb and Kf follow from them)")
+            return name
+        if not hasattr(self, "_mapped_names"):
+            from cosim.errors import CosimError
+            from cosim.plant.map import sweepable_parameters
+
+            plant = run.get("plant")
+            try:
+                self._mapped_names = sweepable_parameters(
+                    self.base_dir / run["plant_map"], plant and self.base_dir / plant)
+            except CosimError as e:
+                raise self.fail("run.plant_map", str(e)) from None
+        if name not in self._mapped_names:
+            raise self.fail(key, f"unknown plant parameter; the mapped FMU's are "
+                            f"{', '.join(self._mapped_names)}")
+        variable = self._mapped_names[name]
+        if self.data.get("controller", {}).get("redesign") is True and (
+                variable not in PLANT_PARAMETERS):
+            # a redesign takes the perturbed values as Table I's, by the FMU's names
+            raise self.fail(key, f"controller.redesign = true redesigns with Table I's "
+                            f"parameters, and the FMU's {variable} is none of them by name: "
+                            "sweep without redesign")
+        return variable
 
     def factors(self, table: dict, prefix: str = "") -> tuple[Factor, ...]:
         found = []
@@ -250,6 +279,8 @@ class _Parser:
         key = f"factors.{address}"
         section, _, name = address.partition(".")
         kind = self.factor_kind(key, section, name)
+        if section == "plant":  # a Table I name of a mapped FMU's parameter: the FMU's name
+            address = f"plant.{self.plant_name(key, name)}"
         if isinstance(spec, list):
             if not spec:
                 raise self.fail(key, "has no values: give at least one")
@@ -296,9 +327,7 @@ class _Parser:
 
     def factor_kind(self, key: str, section: str, name: str) -> type:
         if section == "plant":
-            if name not in PLANT_PARAMETERS:
-                raise self.fail(key, "unknown plant parameter; the FMU's are "
-                                f"{', '.join(PLANT_PARAMETERS)}")
+            self.plant_name(key, name)
             return float
         if section == "controller":
             if name not in CONTROLLER_KEYS or name == "redesign":
