@@ -48,7 +48,8 @@ def _warning_line(message, category, *_args, **_kwargs) -> None:
 
 
 def command(args: argparse.Namespace) -> int:
-    """Run the sweep; 0 when every run finished, 1 when some failed (their rows say why),
+    """Run the sweep; 0 when every run finished, 1 when some failed, crashed their worker
+    or timed out (their rows say why),
     128 + the signal's number when SIGINT (130) or SIGTERM (143) stopped it.
 
     A CosimError (bad config, unreachable scheduler, lost worker) propagates for the main CLI
@@ -72,11 +73,15 @@ def command(args: argparse.Namespace) -> int:
                   "rest", file=sys.stderr)
         return e.exit_status
     passed = sum(result.table.column("table_ii_pass").to_pylist())
+    ended = [f"{n} {label}" for n, label in ((result.count("crashed"), "crashed"),
+                                             (result.count("timeout"), "timed out")) if n]
+    how = f" ({', '.join(ended)})" if ended else ""
     print(f"{result.table.num_rows} runs ({result.ran} run now, {result.resumed} from the "
-          f"journal): {passed} meet Table II, {result.failed} failed")
+          f"journal): {passed} meet Table II, {result.failed} failed{how}")
     print(f"wrote {result.out_dir}/")
     if result.failed:
-        print(f"{result.failed} runs failed: see the status and error columns of "
-              f"{result.out_dir / 'sweep.csv'}", file=sys.stderr)
+        again = (f"; --resume runs the {' and '.join(ended)} ones again" if ended else "")
+        print(f"{result.failed} runs failed{how}: see the status and error columns of "
+              f"{result.out_dir / 'sweep.csv'}{again}", file=sys.stderr)
         return 1
     return 0

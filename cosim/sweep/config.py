@@ -1,7 +1,7 @@
 """A sweep's TOML configuration: the base run, the factors to vary, sampling and figures.
 
     [run]         plant (FMU path, relative to the config), plant_map, interface, rtol,
-                  step_s, stop_s, start_s
+                  step_s, stop_s, start_s, timeout_s (per run; cosim.sweep.execute.run_limit_s)
     [scenario]    name and any scenario option (speed_m_s, gradient, mass_kg, seed, ...)
     [controller]  name, observer_gain, integral_weight, voltage_limit, redesign
     [plant]       FMU start values for every run (Table I names: Ms, Go, Rc, Lc, Io, ...)
@@ -34,7 +34,7 @@ PLANT_PARAMETERS = tuple(f.name for f in fields(PlantParameters))
 RUN_KEYS: dict[str, tuple[type, object]] = {
     "plant": (str, None), "plant_map": (str, None), "interface": (str, "cs"),
     "rtol": (float, 1e-10), "step_s": (float, 1e-3), "stop_s": (float, 5.0),
-    "start_s": (float, 0.0),
+    "start_s": (float, 0.0), "timeout_s": (float, None),
 }
 CONTROLLER_KEYS: dict[str, tuple[type, object]] = {
     "name": (str, "dobc"), "observer_gain": (float, 15.0), "integral_weight": (float, None),

@@ -10,20 +10,25 @@ system is needed. Start Dask workers with one thread each (`dask worker ADDRESS 
 from __future__ import annotations
 
 import os
+import shutil
 import signal
+import socket
+import subprocess
+import sys
+import tempfile
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
-from multiprocessing import connection, get_context, resource_tracker
+from multiprocessing import connection
 from multiprocessing.connection import Connection
 from pathlib import Path
 
 import numpy as np
 
+import cosim
 from cosim.errors import ConfigError, CosimError
-from cosim.sweep.cases import Case
-from cosim.sweep.worker import PlantFiles, run_remote, serve
+from cosim.sweep.cases import SECONDS_PER_RUN, SECONDS_PER_STEP, Case
+from cosim.sweep.worker import CRASHED, TIMEOUT, PlantFiles, Trace, failure_row, run_remote
 
 Outcome = tuple[Case, dict, "np.ndarray | None"]
 BATCH_MAX = 16  # runs per task: a finished batch is journaled at once, so Ctrl-C loses < 16
@@ -36,7 +41,8 @@ WORKER_BYTES = 105e6
 
 
 class WorkerLost(CosimError):
-    """A worker process died mid-sweep; the finished rows are kept for --resume."""
+    """A worker died where no run could be blamed (opening the FMU ahead of the runs); the
+    finished rows are kept for --resume."""
 
 
 def local_workers() -> int:
@@ -51,66 +57,178 @@ def _never() -> None:
     """A checkpoint that never stops the sweep."""
 
 
-@contextmanager
-def _sigint_blocked() -> Iterator[None]:
-    """SIGINT held back in this thread, and so in the processes it starts (a signal mask
-    survives fork and exec): Ctrl-C reaches the whole process group, and a worker still
-    importing would die of it with a traceback before `serve` can ignore it. A SIGINT that
-    arrives meanwhile reaches this process when the block ends."""
-    if not hasattr(signal, "pthread_sigmask"):  # not POSIX
-        yield
-        return
-    # spawn starts the resource tracker with the first process, and unblocks SIGINT after it
-    resource_tracker.ensure_running()
-    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+# A run is declared hung (status "timeout") after its [run] timeout_s, or by default after
+# TIMEOUT_FACTOR times what cases.SECONDS_PER_STEP predicts for its steps and at least
+# TIMEOUT_MIN_S: the per-step costs are measured on an idle machine, and 20 times covers a
+# machine shared with other work and a worker's first run, which also loads the FMU (~0.1 s);
+# the minute keeps a short run from being killed by a pause of the whole machine (swapping, a
+# suspended laptop), while a hung FMU still costs one worker at most a minute.
+TIMEOUT_FACTOR = 20.0
+TIMEOUT_MIN_S = 60.0
+# A new worker's interpreter start-up and imports (about a second) are not its first run's:
+# that run's clock starts when the worker says it is ready, which it must within this.
+STARTUP_LIMIT_S = 120.0
+STDERR_SHOWN = 300  # characters of a dead worker's last line of output put in its row
+
+
+def run_limit_s(case: Case, timeout_s: float | None = None) -> float:
+    """How long `case` may take in its worker before it is declared hung."""
+    if timeout_s is not None:
+        return timeout_s
+    spec = case.spec
+    steps = max(0.0, (spec["stop_s"] - spec["start_s"]) / spec["step_s"]) + 1
+    expected = steps * SECONDS_PER_STEP[spec["interface"]] + SECONDS_PER_RUN
+    return max(TIMEOUT_MIN_S, TIMEOUT_FACTOR * expected)
+
+
+def _exit_text(code: int | None) -> str:
+    if code is None:
+        return "stopped answering"
+    if code < 0:
+        try:
+            sig = signal.Signals(-code)
+        except ValueError:
+            return f"was killed by signal {-code}"
+        return f"was killed by {sig.name} ({signal.strsignal(sig)})"
+    return f"exited with status {code}"
+
+
+class _Worker:
+    """One local worker process, its socket, the file of its trace and of its output, and
+    the runs sent to it that have not come back (the first is the one it is on)."""
+
+    def __init__(self, folder: Path, name: str) -> None:
+        self.trace_path = Trace.create(folder / f"{name}.trace")
+        self.output_path = folder / f"{name}.out"
+        # its temporary files (the extracted FMU): removed here when it dies, whose atexit
+        # clean-up a crash skips
+        self.tmp = folder / name
+        self.tmp.mkdir()
+        mine, theirs = socket.socketpair()
+        root = str(Path(cosim.__file__).resolve().parent.parent)  # this very cosim
+        env = os.environ | {"PYTHONPATH": os.pathsep.join(
+            [root, *filter(None, [os.environ.get("PYTHONPATH")])]), "TMPDIR": str(self.tmp)}
+        try:
+            with self.output_path.open("wb") as output:
+                # The project's own entry point, not multiprocessing's spawn, which re-runs the
+                # user's main module (a script without a __main__ guard would run again). Its
+                # own process group: Ctrl-C reaches the parent alone, which stops the workers.
+                self.process = subprocess.Popen(
+                    [sys.executable, "-m", "cosim.sweep.worker", str(theirs.fileno()),
+                     str(os.getpid()), str(self.trace_path)],
+                    pass_fds=[theirs.fileno()], stdin=subprocess.DEVNULL, stdout=output,
+                    stderr=output, env=env, process_group=0)
+        except BaseException:
+            mine.close()
+            raise
+        finally:
+            theirs.close()  # the worker's end: once it is gone, recv() here sees EOF
+        self.conn = Connection(mine.detach())
+        self.pending: deque[Case] = deque()
+        self.ready = False  # said so: its imports are done
+        self.since = time.monotonic()  # when the first pending run began (or it started)
+        self._said_from = 0  # the output before the current run
+
+    def send(self, message: tuple) -> None:
+        try:
+            self.conn.send(message)
+        except OSError:
+            pass  # its process is gone: the pool sees end-of-file on the socket
+
+    def limit_s(self, timeout_s: float | None) -> float:
+        """How long from `since` the worker may take before it is declared hung."""
+        return run_limit_s(self.pending[0], timeout_s) + (0 if self.ready else STARTUP_LIMIT_S)
+
+    def next_run(self) -> None:
+        """The first pending run begins now (for a worker not ready yet: when it is)."""
+        if not self.ready:
+            return
+        self.since = time.monotonic()
+        try:
+            self._said_from = self.output_path.stat().st_size
+        except OSError:
+            self._said_from = 0
+
+    def end(self, how: str, kill: bool = False) -> str:
+        """Reap the process (killed first if `kill`); why its run ended, in words: how, where
+        its FMU was, and the last line it printed during the run."""
+        if kill:
+            self.process.kill()
+        try:
+            self.process.wait(timeout=STOP_GRACE_S)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+        self.conn.close()
+        shutil.rmtree(self.tmp, ignore_errors=True)
+        where = Trace(self.trace_path).where()
+        what = how or f"the worker process {_exit_text(self.process.returncode)}"
+        message = f"{what} {where}"
+        try:
+            with self.output_path.open("rb") as f:
+                f.seek(self._said_from)
+                said = [line.strip() for line in f.read().decode(errors="replace").splitlines()]
+        except OSError:
+            said = []
+        said = [line for line in said if line]
+        if said:
+            message += f"; it printed last: {said[-1][:STDERR_SHOWN]}"
+        return message
 
 
 class LocalPool:
-    """`workers` processes, each keeping one open FMU across its runs, each on its own pipe.
+    """`workers` processes, each keeping one open FMU across its runs, each on its own socket.
 
-    The parent keeps QUEUED batches of runs sent to each worker and watches every pipe and
-    every process at once (`multiprocessing.connection.wait`), so that it notices within
-    POLL_S a stop request (the `checkpoint` callable raises) or a worker that died. No thread
-    and no lock is shared with the workers: stopping is terminating them, never waiting for a
+    The parent keeps QUEUED batches of runs sent to each worker and watches every socket at
+    once (`multiprocessing.connection.wait`), so that it notices within POLL_S a stop request
+    (the `checkpoint` callable raises), a worker that died (its socket reads end-of-file) and
+    a run over its time limit (`run_limit_s`; the worker is killed). A run that ends its
+    worker is a row (status "crashed" or "timeout", cosim.sweep.worker.failure_row); a new
+    worker takes the place of the old one and the runs that were queued on it. No thread and
+    no lock is shared with the workers: stopping is terminating them, never waiting for a
     queue (concurrent.futures' pool could hang in shutdown when Ctrl-C hit it mid-operation).
     """
 
     def __init__(self, fmu: Path, workers: int | None = None,
-                 plant_map: Path | None = None) -> None:
-        self.fmu, self.plant_map = fmu, plant_map
+                 plant_map: Path | None = None, timeout_s: float | None = None) -> None:
+        self.fmu, self.plant_map, self.timeout_s = fmu, plant_map, timeout_s
         self.workers = workers or local_workers()
         if self.workers < 1:
             raise ConfigError(f"--workers must be at least 1, got {self.workers}")
-        # spawn, not fork: the parent may hold threads (a Dask client, a plotting backend).
-        context = get_context("spawn")
-        self._procs: list = []
-        self._conns: list[Connection] = []
+        self._folder = Path(tempfile.mkdtemp(prefix="maglev-sweep-pool-"))
+        self._started = 0
+        self._pool: list[_Worker] = []
         try:
-            with _sigint_blocked():
-                for i in range(self.workers):
-                    mine, theirs = context.Pipe()
-                    process = context.Process(target=serve, args=(theirs, os.getpid()),
-                                              name=f"maglev-sweep-worker-{i}", daemon=True)
-                    process.start()
-                    theirs.close()  # the worker's end: once it is gone, recv() here sees EOF
-                    self._procs.append(process)
-                    self._conns.append(mine)
+            for _ in range(self.workers):
+                self._pool.append(self._start())
         except BaseException:
             self.close(abort=True)
             raise
 
+    def _start(self) -> _Worker:
+        self._started += 1
+        return _Worker(self._folder, f"worker-{self._started}")
+
     def warm_up(self, spec: dict, checkpoint: Callable[[], None] = _never) -> None:
         """Start every worker and open its FMU, so that what follows times the runs alone."""
-        for conn in self._conns:
-            conn.send(("warm_up", (self.fmu, spec, self.plant_map)))
-        waiting = set(range(self.workers))
+        for w in self._pool:
+            w.send(("warm_up", (self.fmu, spec, self.plant_map)))
+        waiting = set(self._pool)
         while waiting:
-            for i, _ in self._answers(waiting, checkpoint):
-                waiting.discard(i)
+            ready = connection.wait([w.conn for w in waiting], timeout=POLL_S)
+            checkpoint()
+            for w in [w for w in waiting if w.conn in ready]:
+                try:
+                    status, value = w.conn.recv()
+                except (EOFError, OSError):
+                    raise WorkerLost(f"a sweep worker died opening {self.fmu.name}: "
+                                     f"{w.end('')}") from None
+                if status == "error":
+                    raise value
+                if status == "ready":
+                    w.ready = True
+                    continue
+                waiting.discard(w)
 
     def run(self, cases: list[Case], with_series: bool = False,
             checkpoint: Callable[[], None] = _never) -> Iterator[Outcome]:
@@ -118,84 +236,84 @@ class LocalPool:
         # in batches (about 16 per worker over the sweep, at most BATCH_MAX runs), QUEUED per
         # worker, so that a worker starts its next batch while the parent journals this one.
         size = max(1, min(BATCH_MAX, -(-len(cases) // (16 * self.workers))))
-        batches = (cases[i:i + size] for i in range(0, len(cases), size))
-        sent: dict[int, deque[list[Case]]] = {i: deque() for i in range(self.workers)}
-        for _ in range(QUEUED):
-            for i in range(self.workers):
-                self._send(i, sent[i], batches, with_series)
-        while any(sent.values()):
-            for i, results in self._answers({i for i, q in sent.items() if q}, checkpoint):
-                batch = sent[i].popleft()
-                self._send(i, sent[i], batches, with_series)
-                for case, (row, series) in zip(batch, results, strict=True):
-                    yield case, row, series
+        todo = deque(cases)
 
-    def _send(self, i: int, queue: deque, batches: Iterator, with_series: bool) -> None:
-        # A batch of specs is a few kB, far less than a pipe's buffer: this send never waits
-        # for the worker, which may itself be sending a large reply (a series).
-        batch = next(batches, None)
-        if batch is None:
-            return
-        queue.append(batch)
-        try:
-            self._conns[i].send(("batch", (self.fmu, [c.spec for c in batch], self.plant_map,
-                                           with_series)))
-        except (BrokenPipeError, ConnectionResetError):
-            pass  # its process is gone: _answers reports how
+        def fill(w: _Worker, extra: list[Case] = ()) -> None:
+            """Send `w` the runs given back from a replaced worker, then new batches."""
+            idle = not w.pending
+            batch = list(extra)
+            while len(w.pending) + len(batch) <= (QUEUED - 1) * size and todo:
+                batch += [todo.popleft() for _ in range(min(size, len(todo)))]
+            for i in range(0, len(batch), size):  # each message a few kB: it never blocks
+                part = batch[i:i + size]
+                w.pending.extend(part)
+                w.send(("batch", (self.fmu, [c.spec for c in part], self.plant_map,
+                                  with_series)))
+            if idle and w.pending:
+                w.next_run()
 
-    def _answers(self, waiting: set[int],
-                 checkpoint: Callable[[], None]) -> Iterator[tuple[int, object]]:
-        """The replies of the workers in `waiting` that have one, after at most POLL_S."""
-        by_handle = {self._conns[i]: i for i in waiting}
-        sentinels = {self._procs[i].sentinel: i for i in range(self.workers)}
-        ready = connection.wait([*by_handle, *sentinels], timeout=POLL_S)
-        checkpoint()
-        replies = [h for h in ready if h in by_handle]
-        for handle in replies:
-            i = by_handle[handle]
-            try:
-                status, value = handle.recv()
-            except (EOFError, OSError):
-                raise self._lost(i) from None
-            if status == "error":
-                raise value
-            yield i, value
-        dead = [sentinels[h] for h in ready if h in sentinels]
-        if dead and not replies:
-            raise self._lost(dead[0])
+        for w in self._pool:
+            fill(w)
+        while any(w.pending for w in self._pool):
+            busy = [w for w in self._pool if w.pending]
+            deadlines = {w: w.since + w.limit_s(self.timeout_s) for w in busy}
+            wait_s = max(0.0, min(POLL_S, min(deadlines.values()) - time.monotonic()))
+            ready = set(connection.wait([w.conn for w in busy], timeout=wait_s))
+            checkpoint()
+            for w in busy:
+                if w.conn in ready:
+                    try:
+                        status, value = w.conn.recv()
+                    except (EOFError, OSError):
+                        yield self._replace(w, CRASHED, "", fill)
+                        continue
+                    if status == "error":
+                        raise value
+                    if status == "ready":
+                        w.ready = True
+                        w.next_run()
+                        continue
+                    case = w.pending.popleft()
+                    if w.pending:
+                        w.next_run()
+                    fill(w)
+                    yield case, *value
+                elif time.monotonic() > deadlines[w]:
+                    limit = w.limit_s(self.timeout_s)
+                    what = ("no result within" if w.ready else "the worker was not ready and "
+                            "had no result within")
+                    yield self._replace(w, TIMEOUT, f"{what} {limit:g} s (the run's time "
+                                        "limit, [run] timeout_s): the worker was killed", fill)
 
-    def _lost(self, i: int) -> WorkerLost:
-        process = self._procs[i]
-        process.join(timeout=1.0)
-        code = process.exitcode
-        how = (f"killed by {signal.Signals(-code).name}" if code is not None and code < 0
-               else f"exit status {code}")
-        return WorkerLost(f"a sweep worker process died ({how}); every finished run is kept: "
-                          "re-run with --resume to run the rest")
+    def _replace(self, w: _Worker, status: str, how: str, fill) -> Outcome:
+        """The row of the run `w` was on when it died or was killed; a new worker in its
+        place takes the runs queued behind it."""
+        case, rest = w.pending[0], list(w.pending)[1:]
+        wall_s = time.monotonic() - w.since
+        message = w.end(how, kill=status == TIMEOUT)
+        fresh = self._start()
+        self._pool[self._pool.index(w)] = fresh
+        fill(fresh, rest)
+        return case, failure_row(status, message, wall_s), None
 
     def close(self, abort: bool = False) -> None:
         """Stop the workers and reap them: asked to finish (a normal end), or terminated at
         once (abort: the sweep stops), killed after STOP_GRACE_S either way."""
-        for conn in self._conns:
+        for w in self._pool:
             if not abort:
-                try:
-                    conn.send(("stop", None))
-                except OSError:
-                    pass
-        if abort:
-            for process in self._procs:
-                if process.is_alive():
-                    process.terminate()
+                w.send(("stop", None))
+            elif w.process.poll() is None:
+                w.process.terminate()
         deadline = time.monotonic() + STOP_GRACE_S
-        for process in self._procs:
-            process.join(timeout=max(0.0, deadline - time.monotonic()))
-        for process in self._procs:
-            if process.is_alive():
-                process.kill()
-                process.join()
-        for conn in self._conns:
-            conn.close()
-        self._procs, self._conns = [], []
+        for w in self._pool:
+            try:
+                w.process.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                w.process.kill()
+                w.process.wait()
+            w.conn.close()
+        self._pool = []
+        shutil.rmtree(self._folder, ignore_errors=True)
 
     def __enter__(self) -> LocalPool:
         return self

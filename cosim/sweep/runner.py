@@ -47,6 +47,7 @@ from cosim.sweep.execute import (
 from cosim.sweep.journal import Journal, SweepWarning, folder_lock
 from cosim.sweep.progress import Progress
 from cosim.sweep.table import (
+    NOT_ENDED,
     RESULTS,
     leftovers,
     result_problem,
@@ -88,7 +89,12 @@ class SweepResult:
 
     @property
     def failed(self) -> int:
+        """Runs that did not complete: errors, crashes and timeouts."""
         return sum(s != "completed" for s in self.table.column("status").to_pylist())
+
+    def count(self, status: str) -> int:
+        """Runs of this status ("completed", "error", "crashed", "timeout")."""
+        return self.table.column("status").to_pylist().count(status)
 
     def rows(self) -> list[dict]:
         return self.table.to_pylist()
@@ -192,7 +198,10 @@ def run_sweep(
             journal.clear()
             finished = {}
         wanted = {c.run_id for c in cases}
-        done = {rid: row for rid, row in finished.items() if rid in wanted}
+        # a crashed or timed-out run is run again (cosim.sweep.table: how its worker ended is
+        # no result of the run); its row stays in the journal until the new one follows it
+        done = {rid: row for rid, row in finished.items()
+                if rid in wanted and row["status"] not in NOT_ENDED}
         if save_series:
             (out / "series").mkdir(exist_ok=True)
             # a run journaled without its series (an earlier sweep without --save-series)
@@ -349,7 +358,8 @@ def _execute(cfg: SweepConfig, todo: list[Case], journal: Journal, scheduler: st
     if scheduler:
         pool = DaskPool(scheduler, fmu, plant_map)
     else:  # no more workers than runs
-        pool = LocalPool(fmu, min(workers or local_workers(), len(todo)), plant_map)
+        pool = LocalPool(fmu, min(workers or local_workers(), len(todo)), plant_map,
+                         timeout_s=cfg.run["timeout_s"])
     if bar:
         bar.workers = pool.workers
     with pool:

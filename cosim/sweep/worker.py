@@ -4,9 +4,14 @@
 error, contact with the rail, a bad option value): the row carries the reason instead.
 The same function serves the local process pool and Dask workers, so both give the same rows.
 
-A local worker process runs `serve`: it answers the requests its parent sends down its pipe,
-ignores Ctrl-C (the parent decides when the sweep stops), cleans up on SIGTERM, and dies with
-its parent however that parent ends (`exit_with_parent`).
+A local worker process is this module run as a program (`python -m cosim.sweep.worker FD
+PARENT_PID TRACE`, started by cosim.sweep.execute.LocalPool): it never imports the user's main
+module, so a script without an `if __name__ == "__main__":` guard can call run_sweep. It runs
+`serve`: it answers the requests its parent sends down its socket (one reply per run), ignores
+Ctrl-C (the parent decides when the sweep stops), cleans up on SIGTERM, and dies with its parent
+however that parent ends (`exit_with_parent`). While it runs, it keeps a `Trace` of where its
+FMU is (loading, reset, initialisation, the step from t), in a small file its parent reads
+when the worker dies or hangs: a segfault in fmi2DoStep at t = 0.05 s is named as such.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import atexit
 import ctypes
 import hashlib
 import math
+import mmap
 import os
 import shutil
 import signal
@@ -30,7 +36,7 @@ import numpy as np
 from cosim.errors import CosimError
 from cosim.metrics import METRICS
 from cosim.plant.roles import OperatingPoint
-from cosim.sweep.table import CHECKS
+from cosim.sweep.table import CHECKS, NOT_ENDED
 from fmu.parameters import PAPER
 
 _local = threading.local()  # Dask runs tasks in threads: an FMU instance is never shared
@@ -72,6 +78,80 @@ class PlantFiles:
         return folder / self.fmu_name, (folder / self.map_name) if self.map_name else None
 
 
+# Where a local worker's FMU is, the stage of a Trace (what its parent reports for a crash)
+IDLE, LOADING, RESET, INITIALISATION, STEPPING = range(5)
+TRACE_BYTES = 32  # four doubles: stage, time [s], FMI major version, Model Exchange (0 or 1)
+
+
+class Trace:
+    """Four doubles in a file mapped into memory: the worker writes, its parent reads, and
+    what was written last survives the worker's death (the kernel keeps the page)."""
+
+    def __init__(self, path: str | Path) -> None:
+        with open(path, "r+b") as f:
+            self._map = mmap.mmap(f.fileno(), TRACE_BYTES)
+        self.cells = memoryview(self._map).cast("d")  # a store is ~30 ns: cheap per step
+
+    @staticmethod
+    def create(path: Path) -> Path:
+        path.write_bytes(bytes(TRACE_BYTES))
+        return path
+
+    def stage(self, stage: int, time_s: float = math.nan) -> None:
+        self.cells[0], self.cells[1] = stage, time_s
+
+    def plant(self, fmi_major: int, model_exchange: bool) -> None:
+        self.cells[2], self.cells[3] = fmi_major, float(model_exchange)
+
+    def where(self) -> str:
+        """Where the FMU was, for a message: 'in fmi2DoStep (the step from t = 0.05 s)'."""
+        stage, time_s, major, me = self.cells.tolist()
+        fmi = f"fmi{int(major)}" if major in (2.0, 3.0) else "fmi"
+        if stage == LOADING:
+            return f"while loading the FMU ({fmi}Instantiate)"
+        if stage == RESET:
+            return f"in {fmi}Reset between runs"
+        if stage == INITIALISATION:
+            return f"during initialisation at t = {time_s:.6g} s (start values, " \
+                   f"{fmi}ExitInitializationMode)"
+        if stage == STEPPING:
+            calls = ("the Model Exchange integration" if me
+                     else f"{fmi}DoStep and the inputs and outputs around it")
+            return f"in the step from t = {time_s:.6g} s ({calls})"
+        return "outside the FMU's calls"
+
+
+_trace: Trace | None = None  # set in a local worker process (main), None on Dask
+
+
+def _traced(plant) -> None:
+    """Make an open plant keep _trace up to date: its `start` and `step_values` replaced on the
+    instance (the master steps an FmuPlant through its `step_values`, so a wrapper object would
+    lose that fast path); one store of the step's time per step."""
+    trace = _trace
+    if trace is None:
+        return
+    cells, start, step_values = trace.cells, plant.start, plant.step_values
+    trace.plant(2 if plant.is_fmi2 else 3, plant.kind == "me")
+
+    def traced_start(start_s, inputs_si, parameters=None):
+        trace.stage(INITIALISATION, start_s)
+        outputs = start(start_s, inputs_si, parameters)
+        trace.stage(STEPPING, start_s)
+        return outputs
+
+    def traced_step_values(t_s, step_s, voltage, rail_velocity, mass):
+        cells[1] = t_s
+        return step_values(t_s, step_s, voltage, rail_velocity, mass)
+
+    plant.start, plant.step_values = traced_start, traced_step_values
+
+
+def _stage(stage: int) -> None:
+    if _trace is not None:
+        _trace.stage(stage)
+
+
 def _plant(fmu: Path, spec: dict, plant_map: Path | None):
     """This thread's open plant for (FMU, interface, rtol, map), opened (extracted) on first
     use, with the linear model and design parameters its map gives (None without a map)."""
@@ -83,6 +163,7 @@ def _plant(fmu: Path, spec: dict, plant_map: Path | None):
         atexit.register(_close_all, plants)
     key = (str(fmu), spec["interface"], spec["rtol"], str(plant_map))
     if key not in plants:
+        _stage(LOADING)
         if plant_map is not None:
             # the FMU beside the map on a Dask worker is the one this sweep sent
             pm, kind, model = mapped_plant(plant_map, fmu, spec["interface"])
@@ -92,7 +173,9 @@ def _plant(fmu: Path, spec: dict, plant_map: Path | None):
         else:
             plant = open_plant(fmu, spec["interface"], spec["rtol"], instance_name="sweep")
             plants[key] = (plant, None, PAPER)
+        _traced(plants[key][0])
     else:
+        _stage(RESET)
         try:
             plants[key][0].reset()
         except CosimError:  # an FMU that refuses to reset after an error: load it afresh
@@ -104,6 +187,21 @@ def _plant(fmu: Path, spec: dict, plant_map: Path | None):
 def _close_all(plants: dict) -> None:
     for plant, *_ in plants.values():
         plant.close()
+
+
+# statuses of runs that did not end in their worker: it died (crashed) or was killed for taking
+# longer than the run's time limit (timeout); such a row has no metric values at all
+CRASHED, TIMEOUT = NOT_ENDED
+
+
+def failure_row(status: str, message: str, wall_s: float) -> dict:
+    """The row of a run without results: every metric NaN, every check failed (a run that did
+    not finish has not shown it meets a limit), no count of limited steps (None: unknown)."""
+    row: dict = {key: math.nan for key in METRICS}
+    row["actuator_limited_steps"] = None if status in NOT_ENDED else 0
+    row |= {f"pass.{key}": False for key in CHECKS}
+    row |= {"table_ii_pass": False, "status": status, "error": message, "wall_s": wall_s}
+    return row
 
 
 def run_case(fmu: Path, spec: dict, plant_map: Path | None = None,
@@ -141,18 +239,13 @@ def run_case(fmu: Path, spec: dict, plant_map: Path | None = None,
         if with_series:
             series = result.trajectory.data
     except Exception as e:  # noqa: BLE001 - a run's failure is its row, never a lost sweep
-        row |= {f"pass.{key}": False for key in CHECKS}
         label = "" if isinstance(e, CosimError) else f"internal error {type(e).__name__}: "
-        row["status"], row["error"] = "error", f"{label}{e}"
+        row = failure_row("error", f"{label}{e}", 0.0)
+    finally:
+        _stage(IDLE)
     row["table_ii_pass"] = all(row[f"pass.{key}"] for key in CHECKS)
     row["wall_s"] = time.perf_counter() - started
     return row, series
-
-
-def run_batch(fmu: Path, specs: list[dict], plant_map: Path | None = None,
-              with_series: bool = False) -> list[tuple[dict, np.ndarray | None]]:
-    """`run_case` for several runs in one task (local pools send runs in batches)."""
-    return [run_case(fmu, spec, plant_map, with_series) for spec in specs]
 
 
 def run_remote(files: PlantFiles, spec: dict,
@@ -169,20 +262,21 @@ def warm_up(fmu: Path, spec: dict, plant_map: Path | None = None) -> int:
 
 
 # What a local worker does for each request its parent sends: (name, arguments).
-REQUESTS = {"batch": run_batch, "warm_up": warm_up}
+REQUESTS = {"warm_up": warm_up}
 PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
 PARENT_POLL_S = 0.5  # where the kernel cannot signal a parent's death, how often to look
 
 
 def serve(conn, parent_pid: int) -> None:
-    """The loop of a local worker process: answer each request on `conn` with ("ok", value)
-    or ("error", exception) until the parent says "stop" or closes its end."""
+    """The loop of a local worker process until the parent says "stop" or closes its end.
+    (The worker has said ("ready", pid) once before: see `main`.)
+    A "batch" of runs is answered with ("row", (row, series)) per run as each finishes, so
+    that the parent knows which run a worker is on (its time limit, the run a crash ends);
+    any other request with ("ok", value) or ("error", exception)."""
     exit_with_parent(parent_pid)
-    # Ctrl-C reaches the whole process group; the parent started this process with SIGINT
-    # blocked (execute._sigint_blocked) until it is ignored here.
+    # Ctrl-C reaches the foreground process group; the parent starts this process in a group
+    # of its own, and this keeps a stray SIGINT (kill -INT) from ending it with a traceback.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if hasattr(signal, "pthread_sigmask"):
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     # The parent stops a sweep with SIGTERM: exit through Python, so that atexit closes the
     # FMU instances and deletes their extracted files.
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
@@ -194,7 +288,14 @@ def serve(conn, parent_pid: int) -> None:
         if name == "stop":
             return
         try:
+            if name == "batch":
+                fmu, specs, plant_map, with_series = args
+                for spec in specs:
+                    conn.send(("row", run_case(fmu, spec, plant_map, with_series)))
+                continue
             reply = ("ok", REQUESTS[name](*args))
+        except OSError:  # the parent is gone
+            return
         except Exception as e:  # noqa: BLE001 - the parent raises it; run_case rows never do
             reply = ("error", e)
         try:
@@ -203,10 +304,27 @@ def serve(conn, parent_pid: int) -> None:
             return
 
 
+def main(argv: list[str]) -> None:
+    """`python -m cosim.sweep.worker FD PARENT_PID TRACE`: serve on the inherited socket FD,
+    keeping the trace in the file TRACE (cosim.sweep.execute.LocalPool starts it so)."""
+    from multiprocessing.connection import Connection
+
+    global _trace
+    fd, parent_pid, trace = argv
+    _trace = Trace(trace)
+    conn = Connection(int(fd))
+    import cosim.run  # noqa: F401 - what every run needs, before the parent starts its clock
+
+    try:
+        conn.send(("ready", os.getpid()))
+    except OSError:  # the parent is gone
+        return
+    serve(conn, int(parent_pid))
+
+
 def exit_with_parent(parent_pid: int) -> None:
-    """Make this process end when its parent does, even by kill -9, so that no worker (and no
-    multiprocessing resource tracker, which exits once the last process holding its pipe is
-    gone) outlives a sweep. On Linux the kernel sends SIGKILL (prctl PR_SET_PDEATHSIG);
+    """Make this process end when its parent does, even by kill -9, so that no worker
+    outlives a sweep. On Linux the kernel sends SIGKILL (prctl PR_SET_PDEATHSIG);
     elsewhere a thread looks at the parent's pid every PARENT_POLL_S."""
     if sys.platform.startswith("linux"):
         libc = ctypes.CDLL(None, use_errno=True)
@@ -228,3 +346,11 @@ def watch_parent(parent_pid: int, every_s: float = PARENT_POLL_S) -> threading.T
     thread = threading.Thread(target=watch, name="exit-with-parent", daemon=True)
     thread.start()
     return thread
+
+
+if __name__ == "__main__":
+    # Run as a program, this file is the module __main__; serve from the importable module
+    # instead, so that there is one copy of its state (the open plants, the trace).
+    from cosim.sweep import worker
+
+    worker.main(sys.argv[1:])

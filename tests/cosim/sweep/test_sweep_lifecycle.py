@@ -2,7 +2,7 @@
 
 Each test starts `maglev-cosim sweep` as a subprocess on many short runs, waits for its first
 journaled rows, signals it, and checks what is left: its exit status, a table equal to its
-journal, and no process of its own (workers, the multiprocessing resource tracker).
+journal, and no process of its own (its workers).
 """
 
 import os
@@ -129,12 +129,11 @@ def test_sigterm_stops_the_sweep_like_ctrl_c(tmp_path, fmus, leftovers):
     check_stopped(sweep, out, 143, "SIGTERM", set(leftovers))
 
 
-def test_kill_9_of_the_sweep_takes_its_workers_and_resource_tracker_with_it(tmp_path, fmus,
-                                                                           leftovers):
+def test_kill_9_of_the_sweep_takes_its_workers_with_it(tmp_path, fmus, leftovers):
     sweep, out = start(tmp_path)
     leftovers |= descendants(sweep.pid)
-    # two workers and the resource tracker that multiprocessing starts with them
-    assert len(leftovers) >= 3
+    # the two workers (`python -m cosim.sweep.worker`: no multiprocessing resource tracker)
+    assert len(leftovers) >= 2
     os.kill(sweep.pid, signal.SIGKILL)
     sweep.wait(timeout=60)
     assert not wait_gone(leftovers), "orphaned processes of a killed sweep"

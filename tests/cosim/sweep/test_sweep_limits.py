@@ -87,9 +87,9 @@ def test_more_workers_than_cores_warns_and_starts_no_more_workers_than_runs(tmp_
     started = []
     init = LocalPool.__init__
 
-    def record(self, fmu, workers=None, plant_map=None):
+    def record(self, fmu, workers=None, plant_map=None, **options):
         started.append(workers)
-        init(self, fmu, workers, plant_map)
+        init(self, fmu, workers, plant_map, **options)
 
     monkeypatch.setattr(LocalPool, "__init__", record)
     many = os.cpu_count() + 30

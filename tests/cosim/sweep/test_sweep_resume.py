@@ -70,7 +70,7 @@ def _children(pid: int) -> list[int]:
     return found
 
 
-def test_a_killed_worker_keeps_the_finished_rows_and_resume_completes(tmp_path):
+def test_a_killed_worker_costs_one_crashed_row_and_resume_runs_it_again(tmp_path):
     import os
     import signal
     import subprocess
@@ -88,17 +88,21 @@ def test_a_killed_worker_keeps_the_finished_rows_and_resume_completes(tmp_path):
     while len(journal.read()) < 2 and time.monotonic() < deadline and sweep.poll() is None:
         time.sleep(0.05)
     workers = [p for p in _children(sweep.pid)
-               if "spawn_main" in open(f"/proc/{p}/cmdline").read()]
+               if "cosim.sweep.worker" in open(f"/proc/{p}/cmdline").read()]
     assert workers, "no worker process found to kill"
     os.kill(workers[0], signal.SIGKILL)
-    _, stderr = sweep.communicate(timeout=120)
+    stdout, stderr = sweep.communicate(timeout=120)
     kept = journal.read()
-    assert sweep.returncode == 2 and "Traceback" not in stderr
-    assert "worker process died" in stderr and "--resume" in stderr
-    assert 2 <= len(kept) < 16  # the rows finished before the kill, and not the lost ones
-    # The failed sweep's table is its journal, not an empty table.
+    assert sweep.returncode == 1 and "Traceback" not in stderr, stderr
+    # the sweep went on: every run is a row, the one the killed worker was on "crashed"
+    assert len(kept) == 16, stdout
+    crashed = [r for r in kept.values() if r["status"] == "crashed"]
+    assert len(crashed) == 1 and "killed by SIGKILL" in crashed[0]["error"]
+    assert "in the step from t = " in crashed[0]["error"]  # where its run was
+    assert "1 failed (1 crashed)" in stdout and "--resume runs the 1 crashed" in stderr
     assert set(pq.read_table(out / "sweep.parquet").column("run_id").to_pylist()) == set(kept)
     resumed = subprocess.run(command + ["--resume"], capture_output=True, text=True,
                              timeout=300)
     assert resumed.returncode == 0, resumed.stderr
-    assert len(journal.read()) == 16 and set(kept) <= set(journal.read())
+    assert "16 runs (1 run now, 15 from the journal)" in resumed.stdout
+    assert all(r["status"] == "completed" for r in journal.read().values())

@@ -1,0 +1,124 @@
+"""Sweeps over a plant that crashes or hangs in some runs: each such run is a row (crashed,
+timeout) with its reason and no metric values, the worker is replaced, the sweep goes on, and
+--resume runs those rows again. The plant is the fault FMU (tests/faults), which misbehaves
+from FAULT_S on: a factor run.stop_s = [SHORT_S, LONG_S] makes only the long runs reach it."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pyarrow.csv
+import pytest
+from faults import fault_fmus_in, fault_parameters
+from plant_maps import project_map
+
+from cosim.sweep import run_sweep
+from cosim.sweep.journal import Journal
+from cosim.sweep.table import RESULTS
+
+ROOT = Path(__file__).resolve().parents[3]
+FAULT_S, SHORT_S, LONG_S = 0.05, 0.03, 0.1
+METRIC_COLUMNS = [k for k, kind in RESULTS.items() if kind is float and k != "wall_s"]
+
+
+@pytest.fixture(scope="module")
+def faulty(tmp_path_factory):
+    return fault_fmus_in(tmp_path_factory.getbasetemp())
+
+
+def write_sweep(folder: Path, fmu: Path, fault: str, call: str = "doStep",
+                run: str = "") -> Path:
+    parameters = "\n".join(f"{k} = {v}" for k, v in
+                           fault_parameters(fault, FAULT_S, call=call).items())
+    (folder / "map.toml").write_text(project_map(fmu, tail=f"[parameters]\n{parameters}\n"))
+    config = folder / "sweep.toml"
+    config.write_text(f"""\
+[run]
+plant_map = "map.toml"
+{run}
+[scenario]
+name = "none"
+[factors]
+"run.stop_s" = [{SHORT_S}, {LONG_S}]
+"scenario.mass_kg" = [1000.0, 1100.0]
+""")
+    return config
+
+
+def check_not_ended(row: dict, status: str, *reasons: str) -> None:
+    assert row["status"] == status, row
+    for reason in reasons:
+        assert reason in row["error"], row["error"]
+    # nothing of the run came back: no metric, no count, no check passed
+    assert all(math.isnan(row[k]) for k in METRIC_COLUMNS), row
+    assert row["actuator_limited_steps"] is None
+    assert not row["table_ii_pass"] and not any(row[k] for k in row if k.startswith("pass."))
+
+
+@pytest.mark.parametrize("fault,call,status,reasons", [
+    ("segfault", "doStep", "crashed",
+     ["killed by SIGSEGV", f"in the step from t = {FAULT_S:g} s (fmi2DoStep"]),
+    ("abort", "doStep", "crashed", ["killed by SIGABRT", f"t = {FAULT_S:g} s"]),
+    ("exit", "doStep", "crashed", ["exited with status 3", f"t = {FAULT_S:g} s"]),
+    ("hang", "doStep", "timeout",
+     ["no result within 1 s", "worker was killed in the step from t = 0.05 s"]),
+    ("segfault", "exitInitializationMode", "crashed",
+     ["killed by SIGSEGV", "during initialisation at t = 0 s"]),
+])
+def test_a_run_that_ends_its_worker_is_a_row_and_the_sweep_goes_on(faulty, tmp_path, fault,
+                                                                    call, status, reasons):
+    config = write_sweep(tmp_path, faulty.fmu, fault, call, run="timeout_s = 1.0")
+    result = run_sweep(config, out_dir=tmp_path / "out", workers=2, progress=None, plot=False)
+    rows = result.rows()
+    assert [r["case"] for r in rows] == [0, 1, 2, 3]  # every run, in sweep order
+    # a fault in the initialisation hits every run; one in doStep only the long ones
+    hit = [r for r in rows if call != "doStep" or r["run.stop_s"] == LONG_S]
+    for row in hit:
+        check_not_ended(row, status, *reasons)
+    for row in rows:
+        if row not in hit:
+            assert row["status"] == "completed", row
+            assert row["peak_gap_dev_m"] < 1e-9  # the FMU held its equilibrium
+    assert result.failed == result.count(status) == len(hit)
+    # the journal holds the same rows, and the CSV leaves the missing values empty
+    assert {r["run_id"]: r["status"] for r in Journal(result.out_dir).read().values()} == {
+        r["run_id"]: r["status"] for r in rows}
+    csv = pyarrow.csv.read_csv(result.out_dir / "sweep.csv").to_pylist()
+    assert [r["actuator_limited_steps"] is None for r in csv] == [r in hit for r in rows]
+
+
+def test_resume_runs_the_crashed_rows_again_and_keeps_the_completed_ones(faulty, tmp_path):
+    config = write_sweep(tmp_path, faulty.fmu, "segfault")
+    first = run_sweep(config, out_dir=tmp_path / "out", workers=2, progress=None, plot=False)
+    assert first.count("crashed") == 2
+    again = run_sweep(config, out_dir=tmp_path / "out", workers=1, progress=None, plot=False,
+                      resume=True)
+    assert (again.ran, again.resumed) == (2, 2)  # the crashed two run again, nothing else
+    assert again.count("crashed") == 2 and again.table.num_rows == 4
+    completed = [r for r in first.rows() if r["status"] == "completed"]
+    assert [r for r in again.rows() if r["status"] == "completed"] == completed
+
+
+def test_the_cli_says_how_many_crashed_and_exits_1(faulty, tmp_path):
+    config = write_sweep(tmp_path, faulty.fmu, "abort")
+    env = os.environ | {"PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, "-m", "cosim", "sweep", str(config), "--out",
+                           str(tmp_path / "out"), "--workers", "2", "--no-plot"],
+                          capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 1, done.stderr
+    assert "Traceback" not in done.stderr
+    assert "4 runs (4 run now, 0 from the journal): 2 meet Table II, 2 failed (2 crashed)" in (
+        done.stdout)
+    assert "--resume runs the 2 crashed ones again" in done.stderr
+
+
+def test_a_timeout_of_zero_or_less_is_a_config_error(faulty, tmp_path):
+    from cosim.errors import ConfigError
+
+    config = write_sweep(tmp_path, faulty.fmu, "none", run="timeout_s = 0")
+    with pytest.raises(ConfigError, match=r"sweep.toml, line 3: run.timeout_s: must be positive"):
+        run_sweep(config, out_dir=tmp_path / "out", workers=1, progress=None, plot=False)
