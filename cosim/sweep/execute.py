@@ -9,6 +9,8 @@ system is needed. Start Dask workers with one thread each (`dask worker ADDRESS 
 
 from __future__ import annotations
 
+import atexit
+import math
 import os
 import shutil
 import signal
@@ -16,6 +18,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -28,7 +31,7 @@ import numpy as np
 import cosim
 from cosim.errors import ConfigError, CosimError
 from cosim.sweep.cases import SECONDS_PER_RUN, SECONDS_PER_STEP, Case
-from cosim.sweep.worker import CRASHED, TIMEOUT, PlantFiles, Trace, failure_row, run_remote
+from cosim.sweep.worker import CRASHED, LOADING, TIMEOUT, PlantFiles, Trace, failure_row
 
 Outcome = tuple[Case, dict, "np.ndarray | None"]
 BATCH_MAX = 16  # runs per task: a finished batch is journaled at once, so Ctrl-C loses < 16
@@ -66,7 +69,8 @@ def _never() -> None:
 TIMEOUT_FACTOR = 20.0
 TIMEOUT_MIN_S = 60.0
 # A new worker's interpreter start-up and imports (about a second) are not its first run's:
-# that run's clock starts when the worker says it is ready, which it must within this.
+# that run's clock starts when the worker says it is ready, which it must within this; loading
+# the FMU has as long again on top of the run's limit.
 STARTUP_LIMIT_S = 120.0
 STDERR_SHOWN = 300  # characters of a dead worker's last line of output put in its row
 
@@ -99,6 +103,7 @@ class _Worker:
 
     def __init__(self, folder: Path, name: str) -> None:
         self.trace_path = Trace.create(folder / f"{name}.trace")
+        self.trace = Trace(self.trace_path)
         self.output_path = folder / f"{name}.out"
         # its temporary files (the extracted FMU): removed here when it dies, whose atexit
         # clean-up a crash skips
@@ -136,8 +141,11 @@ class _Worker:
             pass  # its process is gone: the pool sees end-of-file on the socket
 
     def limit_s(self, timeout_s: float | None) -> float:
-        """How long from `since` the worker may take before it is declared hung."""
-        return run_limit_s(self.pending[0], timeout_s) + (0 if self.ready else STARTUP_LIMIT_S)
+        """How long from `since` the worker may take before it is declared hung: the run's
+        limit, and STARTUP_LIMIT_S more while it starts or loads its FMU (extracting and
+        checking an archive, which a loaded machine can make take seconds, is no run's)."""
+        loading = not self.ready or self.trace.cells[0] == LOADING
+        return run_limit_s(self.pending[0], timeout_s) + (STARTUP_LIMIT_S if loading else 0)
 
     def next_run(self) -> None:
         """The first pending run begins now (for a worker not ready yet: when it is)."""
@@ -161,7 +169,7 @@ class _Worker:
             self.process.wait()
         self.conn.close()
         shutil.rmtree(self.tmp, ignore_errors=True)
-        where = Trace(self.trace_path).where()
+        where = self.trace.where()
         what = how or f"the worker process {_exit_text(self.process.returncode)}"
         message = f"{what} {where}"
         try:
@@ -322,6 +330,28 @@ class LocalPool:
         self.close(abort=kind is not None)
 
 
+_remote = threading.local()  # each Dask worker thread's pools, by plant files and time limit
+
+
+def run_remote(files: PlantFiles, spec: dict, with_series: bool = False,
+               timeout_s: float | None = None) -> tuple[dict, np.ndarray | None]:
+    """One run on a Dask worker, in a local worker process of this Dask worker thread (kept
+    for the next run): a run whose FMU crashes or hangs costs that process, which is replaced,
+    not the Dask worker and the runs queued on it; the row is the one a local sweep gives."""
+    fmu, plant_map = files.materialise()
+    pools = getattr(_remote, "pools", None)
+    if pools is None:
+        pools = _remote.pools = {}
+    key = (files.digest, timeout_s)
+    if key not in pools:
+        pools[key] = LocalPool(fmu, 1, plant_map, timeout_s)
+        atexit.register(pools[key].close)
+    [(_, row, series)] = pools[key].run([Case(0, "", {}, spec)], with_series)
+    return row, series
+
+
+LOST_RETRIES = 1  # a run whose Dask worker was lost is submitted this many more times
+CANCELLED_RETRIES = 3  # and one cancelled with the plant's files lost, this many more times
 # Dask is an optional extra (pyproject.toml): a local sweep needs none
 _NO_DASK = "--scheduler needs Dask: pip install 'maglev-cosim[cluster]'"
 
@@ -352,10 +382,20 @@ def scheduler_address(address: str) -> str:
 
 
 class DaskPool:
-    """The same runs on an existing Dask distributed cluster at `address`."""
+    """The same runs on an existing Dask distributed cluster at `address`.
+
+    Each run goes through `run_remote`, in a worker process of the Dask worker's own, so that
+    a run that crashes or hangs is a "crashed" or "timeout" row as in a local sweep. A Dask
+    worker lost all the same (a node gone, the memory limit's nanny) makes Dask's scheduler
+    run its tasks elsewhere, and give up on one after `distributed.scheduler.allowed-failures`
+    losses (KilledWorker); the sweep then submits that run once more (LOST_RETRIES), and
+    records it as "crashed" if it is lost again.
+
+    connect_s: how long to wait for the scheduler; run_timeout_s: [run] timeout_s.
+    """
 
     def __init__(self, address: str, fmu: Path, plant_map: Path | None = None,
-                 timeout_s: float = 10.0) -> None:
+                 connect_s: float = 10.0, run_timeout_s: float | None = None) -> None:
         try:
             from distributed import Client
         except ImportError:
@@ -363,23 +403,31 @@ class DaskPool:
 
         address = scheduler_address(address)
         try:
-            self.client = Client(address, timeout=f"{timeout_s}s", set_as_default=False)
+            self.client = Client(address, timeout=f"{connect_s}s", set_as_default=False)
         except (OSError, TimeoutError, ValueError) as e:
             raise ConfigError(
                 f"cannot reach the Dask scheduler at {address}: {e}; start one with "
                 "`dask scheduler` and workers with `dask worker ADDRESS --nthreads 1`") from e
-        files = PlantFiles.read(fmu, plant_map)
-        self.files = self.client.scatter(files, broadcast=True, hash=False)
+        self._plant_files, self._run_timeout_s = PlantFiles.read(fmu, plant_map), run_timeout_s
+        self._scatter()
         self.workers = sum(w["nthreads"] for w in
                            self.client.scheduler_info()["workers"].values())
 
+    def _scatter(self) -> None:
+        """The plant's files on every worker (again, if the workers holding them were lost)."""
+        self.files = self.client.scatter(self._plant_files, broadcast=True, hash=False)
+
     def run(self, cases: list[Case], with_series: bool = False,
             checkpoint: Callable[[], None] = _never) -> Iterator[Outcome]:
-        from distributed import as_completed
+        from distributed import KilledWorker, as_completed
+        from distributed.client import FutureCancelledError
 
-        futures = {self.client.submit(run_remote, self.files, c.spec, with_series,
-                                      key=f"maglev-run-{c.run_id}", pure=False): c
-                   for c in cases}
+        def submit(case: Case, attempt: int = 0):
+            key = f"maglev-run-{case.run_id}" + (f"-retry-{attempt}" if attempt else "")
+            return self.client.submit(run_remote, self.files, case.spec, with_series,
+                                      self._run_timeout_s, key=key, pure=False)
+
+        futures = {submit(c): (c, 0, 0) for c in cases}
         try:
             with self.client.as_current():
                 finished = as_completed(futures)
@@ -390,14 +438,34 @@ class DaskPool:
                     time.sleep(POLL_S / 5)
                 for future in batch:
                     checkpoint()  # a batch may be hundreds of runs
+                    case, lost, cancelled = futures.pop(future)
                     try:
                         row, series = future.result()
-                    except Exception as e:  # KilledWorker after Dask's own retries
+                    except (KilledWorker, FutureCancelledError) as e:
+                        # KilledWorker: the run was on each worker lost; cancelled: the plant's
+                        # files (or its finished result) went with lost workers, no fault of
+                        # the run's, so it is submitted again with the files scattered again
+                        lost += isinstance(e, KilledWorker)
+                        cancelled += not isinstance(e, KilledWorker)
+                        if lost <= LOST_RETRIES and cancelled <= CANCELLED_RETRIES:
+                            if self.files.status != "finished":
+                                self._scatter()
+                            again = submit(case, lost + cancelled)
+                            futures[again] = (case, lost, cancelled)
+                            finished.add(again)
+                            continue
+                        yield case, failure_row(CRASHED, (
+                            f"the Dask worker running it was lost {lost} times, its task "
+                            f"cancelled {cancelled} times ({type(e).__name__}: {e}); its FMU "
+                            "may crash the process, or the workers were stopped"),
+                            math.nan), None
+                        continue
+                    except Exception as e:
                         raise WorkerLost(
-                            f"a Dask worker was lost running {futures[future].run_id} "
+                            f"a Dask task failed running {case.run_id} "
                             f"({type(e).__name__}: {e}); every finished run is kept: "
                             "re-run with --resume to run the rest") from e
-                    yield futures[future], row, series
+                    yield case, row, series
         finally:
             self.client.cancel([f for f in futures if not f.done()])
 

@@ -356,7 +356,7 @@ def _execute(cfg: SweepConfig, todo: list[Case], journal: Journal, scheduler: st
         _refuse_redesign_of_unmodelled(plant_map, fmu, cfg.run["interface"])
     stop.checkpoint()
     if scheduler:
-        pool = DaskPool(scheduler, fmu, plant_map)
+        pool = DaskPool(scheduler, fmu, plant_map, run_timeout_s=cfg.run["timeout_s"])
     else:  # no more workers than runs
         pool = LocalPool(fmu, min(workers or local_workers(), len(todo)), plant_map,
                          timeout_s=cfg.run["timeout_s"])

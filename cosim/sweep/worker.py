@@ -2,7 +2,8 @@
 
 `run_case` turns one run spec into one table row; it never raises for a run that fails (an FMU
 error, contact with the rail, a bad option value): the row carries the reason instead.
-The same function serves the local process pool and Dask workers, so both give the same rows.
+It runs in these worker processes alone, started by the local pool or, on Dask, by each Dask
+worker thread (cosim.sweep.execute.run_remote), so both give the same rows.
 
 A local worker process is this module run as a program (`python -m cosim.sweep.worker FD
 PARENT_PID TRACE`, started by cosim.sweep.execute.LocalPool): it never imports the user's main
@@ -39,7 +40,7 @@ from cosim.plant.roles import OperatingPoint
 from cosim.sweep.table import CHECKS, NOT_ENDED
 from fmu.parameters import PAPER
 
-_local = threading.local()  # Dask runs tasks in threads: an FMU instance is never shared
+_local = threading.local()  # the open plants of this thread
 _files_lock = threading.Lock()
 _written: dict[str, Path] = {}  # digest → where this worker process wrote the FMU
 
@@ -248,13 +249,6 @@ def run_case(fmu: Path, spec: dict, plant_map: Path | None = None,
     return row, series
 
 
-def run_remote(files: PlantFiles, spec: dict,
-               with_series: bool = False) -> tuple[dict, np.ndarray | None]:
-    """`run_case` on a Dask worker: the FMU arrives as bytes and is written there once."""
-    fmu, plant_map = files.materialise()
-    return run_case(fmu, spec, plant_map, with_series)
-
-
 def warm_up(fmu: Path, spec: dict, plant_map: Path | None = None) -> int:
     """Open this worker's plant ahead of the runs (benchmarks time the runs alone)."""
     _plant(fmu, spec, plant_map)
@@ -313,7 +307,14 @@ def main(argv: list[str]) -> None:
     fd, parent_pid, trace = argv
     _trace = Trace(trace)
     conn = Connection(int(fd))
-    import cosim.run  # noqa: F401 - what every run needs, before the parent starts its clock
+    # What every run needs (the master, FMPy, SciPy for the controller design), imported
+    # before the parent starts the first run's clock: the first-use imports of a new worker
+    # take about half a second, more on a loaded machine, which is no run's time.
+    import scipy.linalg  # noqa: F401
+    from fmpy import fmi2, fmi3  # noqa: F401
+
+    import controllers.design  # noqa: F401
+    import cosim.run  # noqa: F401
 
     try:
         conn.send(("ready", os.getpid()))

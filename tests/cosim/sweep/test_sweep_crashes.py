@@ -31,7 +31,7 @@ def faulty(tmp_path_factory):
 
 
 def write_sweep(folder: Path, fmu: Path, fault: str, call: str = "doStep",
-                run: str = "") -> Path:
+                run: str = "", masses: str = "1000.0, 1100.0") -> Path:
     parameters = "\n".join(f"{k} = {v}" for k, v in
                            fault_parameters(fault, FAULT_S, call=call).items())
     (folder / "map.toml").write_text(project_map(fmu, tail=f"[parameters]\n{parameters}\n"))
@@ -44,9 +44,15 @@ plant_map = "map.toml"
 name = "none"
 [factors]
 "run.stop_s" = [{SHORT_S}, {LONG_S}]
-"scenario.mass_kg" = [1000.0, 1100.0]
+"scenario.mass_kg" = [{masses}]
 """)
     return config
+
+
+def comparable(rows: list[dict]) -> list[dict]:
+    """Rows with NaN as a string, so that == compares them (NaN != NaN)."""
+    return [{k: "nan" if isinstance(v, float) and math.isnan(v) else v for k, v in r.items()}
+            for r in rows]
 
 
 def check_not_ended(row: dict, status: str, *reasons: str) -> None:
@@ -65,13 +71,13 @@ def check_not_ended(row: dict, status: str, *reasons: str) -> None:
     ("abort", "doStep", "crashed", ["killed by SIGABRT", f"t = {FAULT_S:g} s"]),
     ("exit", "doStep", "crashed", ["exited with status 3", f"t = {FAULT_S:g} s"]),
     ("hang", "doStep", "timeout",
-     ["no result within 1 s", "worker was killed in the step from t = 0.05 s"]),
+     ["no result within 3 s", "worker was killed in the step from t = 0.05 s"]),
     ("segfault", "exitInitializationMode", "crashed",
      ["killed by SIGSEGV", "during initialisation at t = 0 s"]),
 ])
 def test_a_run_that_ends_its_worker_is_a_row_and_the_sweep_goes_on(faulty, tmp_path, fault,
                                                                     call, status, reasons):
-    config = write_sweep(tmp_path, faulty.fmu, fault, call, run="timeout_s = 1.0")
+    config = write_sweep(tmp_path, faulty.fmu, fault, call, run="timeout_s = 3.0")
     result = run_sweep(config, out_dir=tmp_path / "out", workers=2, progress=None, plot=False)
     rows = result.rows()
     assert [r["case"] for r in rows] == [0, 1, 2, 3]  # every run, in sweep order
@@ -81,7 +87,7 @@ def test_a_run_that_ends_its_worker_is_a_row_and_the_sweep_goes_on(faulty, tmp_p
         check_not_ended(row, status, *reasons)
     for row in rows:
         if row not in hit:
-            assert row["status"] == "completed", row
+            assert row["status"] == "completed", row["error"]
             assert row["peak_gap_dev_m"] < 1e-9  # the FMU held its equilibrium
     assert result.failed == result.count(status) == len(hit)
     # the journal holds the same rows, and the CSV leaves the missing values empty
@@ -122,3 +128,62 @@ def test_a_timeout_of_zero_or_less_is_a_config_error(faulty, tmp_path):
     config = write_sweep(tmp_path, faulty.fmu, "none", run="timeout_s = 0")
     with pytest.raises(ConfigError, match=r"sweep.toml, line 3: run.timeout_s: must be positive"):
         run_sweep(config, out_dir=tmp_path / "out", workers=1, progress=None, plot=False)
+
+
+@pytest.fixture
+def dask_cluster():
+    """A real LocalCluster: two worker processes of one thread, each under a nanny that starts
+    a new worker when one dies. One task per thread at a time (worker-saturation 1.0), so that
+    a lost worker takes only the run it was on; the scheduler gives up on a task at its first
+    lost worker (allowed-failures 0, default 3), so that the sweep's own retry is what counts."""
+    import dask
+    from distributed import LocalCluster
+
+    with (dask.config.set({"distributed.scheduler.allowed-failures": 0,
+                           "distributed.scheduler.worker-saturation": 1.0}),
+          LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                       dashboard_address=None) as cluster):
+        yield cluster.scheduler_address
+
+
+def test_on_dask_a_crash_or_hang_is_the_same_row_as_locally(faulty, tmp_path, dask_cluster):
+    for fault in ("segfault", "hang"):
+        folder = tmp_path / fault
+        folder.mkdir()
+        config = write_sweep(folder, faulty.fmu, fault, run="timeout_s = 3.0", masses="1000.0")
+        local = run_sweep(config, out_dir=folder / "local", workers=2, progress=None,
+                          plot=False)
+        remote = run_sweep(config, out_dir=folder / "dask", scheduler=dask_cluster,
+                           progress=None, plot=False)
+        # the FMU crashed a process of the Dask worker's own, not the Dask worker: the same
+        # rows, reasons included, as the local processes give
+        assert comparable(remote.rows()) == comparable(local.rows())
+        assert remote.count("crashed" if fault == "segfault" else "timeout") == 1
+
+
+def die_on_long_runs(files, spec, with_series=False, timeout_s=None):
+    """run_remote, but a long run takes its Dask worker process with it (a node lost)."""
+    from cosim.sweep.execute import run_remote
+
+    if spec["stop_s"] == LONG_S:
+        os._exit(1)
+    return run_remote(files, spec, with_series, timeout_s)
+
+
+def test_on_dask_a_run_whose_worker_is_lost_is_retried_once_then_crashed(faulty, tmp_path,
+                                                                         dask_cluster,
+                                                                         monkeypatch):
+    from cosim.sweep import execute
+
+    monkeypatch.setattr(execute, "run_remote", die_on_long_runs)
+    config = write_sweep(tmp_path, faulty.fmu, "none", masses="1000.0")
+    result = run_sweep(config, out_dir=tmp_path / "out", scheduler=dask_cluster,
+                       progress=None, plot=False)
+    rows = result.rows()
+    assert [r["case"] for r in rows] == [0, 1]
+    for row in rows:
+        if row["run.stop_s"] == LONG_S:
+            check_not_ended(row, "crashed", "the Dask worker running it was lost 2 times",
+                            "KilledWorker")
+        else:
+            assert row["status"] == "completed", row["error"]
