@@ -275,6 +275,11 @@ class LocalPool:
                     except (EOFError, OSError):
                         yield self._replace(w, CRASHED, "", fill)
                         continue
+                    except Exception as e:  # noqa: BLE001 - not a reply: the FMU wrote there?
+                        yield self._replace(w, CRASHED, f"the worker process sent a garbled "
+                                            f"reply ({type(e).__name__}) and was killed", fill,
+                                            kill=True)
+                        continue
                     if status == "error":
                         raise value
                     if status == "ready":
@@ -286,6 +291,9 @@ class LocalPool:
                         w.next_run()
                     fill(w)
                     yield case, *value
+                elif w.process.poll() is not None and not w.conn.poll(0):
+                    # dead, but its socket still open: a process it started holds it
+                    yield self._replace(w, CRASHED, "", fill)
                 elif time.monotonic() > deadlines[w]:
                     limit = w.limit_s(self.timeout_s)
                     what = ("no result within" if w.ready else "the worker was not ready and "
@@ -293,12 +301,12 @@ class LocalPool:
                     yield self._replace(w, TIMEOUT, f"{what} {limit:g} s (the run's time "
                                         "limit, [run] timeout_s): the worker was killed", fill)
 
-    def _replace(self, w: _Worker, status: str, how: str, fill) -> Outcome:
+    def _replace(self, w: _Worker, status: str, how: str, fill, kill: bool = False) -> Outcome:
         """The row of the run `w` was on when it died or was killed; a new worker in its
         place takes the runs queued behind it."""
         case, rest = w.pending[0], list(w.pending)[1:]
         wall_s = time.monotonic() - w.since
-        message = w.end(how, kill=status == TIMEOUT)
+        message = w.end(how, kill=kill or status == TIMEOUT)
         fresh = self._start()
         self._pool[self._pool.index(w)] = fresh
         fill(fresh, rest)

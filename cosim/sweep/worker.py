@@ -91,7 +91,7 @@ class Trace:
     def __init__(self, path: str | Path) -> None:
         with open(path, "r+b") as f:
             self._map = mmap.mmap(f.fileno(), TRACE_BYTES)
-        self.cells = memoryview(self._map).cast("d")  # a store is ~30 ns: cheap per step
+        self.cells = memoryview(self._map).cast("d")
 
     @staticmethod
     def create(path: Path) -> Path:
@@ -128,7 +128,8 @@ _trace: Trace | None = None  # set in a local worker process (main), None on Das
 def _traced(plant) -> None:
     """Make an open plant keep _trace up to date: its `start` and `step_values` replaced on the
     instance (the master steps an FmuPlant through its `step_values`, so a wrapper object would
-    lose that fast path); one store of the step's time per step."""
+    lose that fast path). The step's wrapper costs ~0.2 µs (a Python call and one store),
+    the price of naming the time of a crash."""
     trace = _trace
     if trace is None:
         return
@@ -182,6 +183,7 @@ def _plant(fmu: Path, spec: dict, plant_map: Path | None):
         except CosimError:  # an FMU that refuses to reset after an error: load it afresh
             plants.pop(key)[0].close()
             return _plant(fmu, spec, plant_map)
+    _stage(IDLE)  # the controller's design comes next, then the FMU's initialisation
     return plants[key]
 
 
@@ -306,6 +308,7 @@ def main(argv: list[str]) -> None:
     global _trace
     fd, parent_pid, trace = argv
     _trace = Trace(trace)
+    os.set_inheritable(int(fd), False)  # a process the FMU starts must not hold the socket
     conn = Connection(int(fd))
     # What every run needs (the master, FMPy, SciPy for the controller design), imported
     # before the parent starts the first run's clock: the first-use imports of a new worker

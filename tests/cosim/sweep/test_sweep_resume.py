@@ -97,8 +97,13 @@ def test_a_killed_worker_costs_one_crashed_row_and_resume_runs_it_again(tmp_path
     # the sweep went on: every run is a row, the one the killed worker was on "crashed"
     assert len(kept) == 16, stdout
     crashed = [r for r in kept.values() if r["status"] == "crashed"]
-    assert len(crashed) == 1 and "killed by SIGKILL" in crashed[0]["error"]
-    assert "in the step from t = " in crashed[0]["error"]  # where its run was
+    assert len(crashed) == 1
+    error = crashed[0]["error"]
+    assert error.startswith("the worker process was killed by SIGKILL (Killed) "), error
+    # where its run was: most likely stepping (a run is ~0.1 s of steps), else just before
+    assert any(where in error for where in (
+        "in the step from t = ", "outside the FMU's calls", "while loading the FMU",
+        "during initialisation", "in fmi2Reset")), error
     assert "1 failed (1 crashed)" in stdout and "--resume runs the 1 crashed" in stderr
     assert set(pq.read_table(out / "sweep.parquet").column("run_id").to_pylist()) == set(kept)
     resumed = subprocess.run(command + ["--resume"], capture_output=True, text=True,
