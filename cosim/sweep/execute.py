@@ -184,6 +184,24 @@ class _Worker:
         return message
 
 
+POOL_PREFIX = "maglev-sweep-pool-"  # + the parent's pid: a pool's folder in the temporary one
+
+
+def _remove_stale_pools() -> None:
+    """The folders of pools whose process is gone (killed, or a Dask worker stopped without
+    its atexit clean-up): its workers died with it (exit_with_parent), so nothing uses them."""
+    for folder in Path(tempfile.gettempdir()).glob(f"{POOL_PREFIX}*-*"):
+        try:
+            pid = int(folder.name[len(POOL_PREFIX):].split("-", 1)[0])
+            os.kill(pid, 0)
+        except ValueError:
+            continue  # not one of ours
+        except ProcessLookupError:
+            shutil.rmtree(folder, ignore_errors=True)
+        except OSError:
+            continue  # another user's process: alive
+
+
 class LocalPool:
     """`workers` processes, each keeping one open FMU across its runs, each on its own socket.
 
@@ -203,7 +221,8 @@ class LocalPool:
         self.workers = workers or local_workers()
         if self.workers < 1:
             raise ConfigError(f"--workers must be at least 1, got {self.workers}")
-        self._folder = Path(tempfile.mkdtemp(prefix="maglev-sweep-pool-"))
+        _remove_stale_pools()
+        self._folder = Path(tempfile.mkdtemp(prefix=f"{POOL_PREFIX}{os.getpid()}-"))
         self._started = 0
         self._pool: list[_Worker] = []
         try:

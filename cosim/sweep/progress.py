@@ -1,12 +1,12 @@
 """A one-line progress report on stderr: runs done, failures, rate and time left.
 
 The time left comes from the runs' own times in their workers (the `wall_s` of each row), not
-from the time since the sweep started: that includes starting the worker processes (spawn,
-imports, loading the FMU), seconds that a short sweep's runs never take again, and made the
-first estimate of a 6 s sweep 223 s. A worker's first run also loads its FMU, so the estimate
-is the median run time, shown only once more than twice as many runs as workers have finished
-(the slow first runs are then fewer than half). Runs journaled before (--resume) took no time
-now and count only as done.
+from the time since the sweep started: that includes starting the worker processes (the
+interpreter, imports, loading the FMU), seconds that a short sweep's runs never take again,
+and made the first estimate of a 6 s sweep 223 s. A worker's first run also loads its FMU, so
+the estimate is the median run time, shown only once more than twice as many runs as workers
+have finished (the slow first runs are then fewer than half). Runs journaled before
+(--resume) took no time now and count only as done.
 """
 
 from __future__ import annotations

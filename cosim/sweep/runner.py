@@ -1,7 +1,9 @@
 """`run_sweep(config)`: expand the runs, execute what is missing, journal, table, figures.
 
-How a sweep ends. Finished: the table holds every run. A run that fails is a row. A worker
-lost, a journal or table that cannot be written: a CosimError, after the table of every
+How a sweep ends. Finished: the table holds every run. A run that fails is a row, and so is
+one whose FMU crashes or hangs its worker ("crashed", "timeout": cosim.sweep.execute; the
+worker is replaced and the sweep goes on; --resume runs those again). A Dask task that fails
+otherwise, a journal or table that cannot be written: a CosimError, after the table of every
 finished row is written. SIGINT (Ctrl-C) or SIGTERM: the workers are terminated and reaped
 within a few seconds, the table of every finished row is written, and SweepInterrupted (a
 KeyboardInterrupt) is raised; `maglev-cosim sweep` exits with 128 + the signal's number, 130

@@ -187,3 +187,22 @@ def test_on_dask_a_run_whose_worker_is_lost_is_retried_once_then_crashed(faulty,
                             "KilledWorker")
         else:
             assert row["status"] == "completed", row["error"]
+
+
+def test_a_pool_removes_the_folders_of_pools_whose_process_is_gone(tmp_path, monkeypatch,
+                                                                   fmus):
+    import tempfile
+
+    from cosim.sweep.execute import POOL_PREFIX, LocalPool
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    stale = tmp_path / f"{POOL_PREFIX}{gone.pid}-abc"
+    live = tmp_path / f"{POOL_PREFIX}{os.getpid()}-def"
+    other = tmp_path / f"{POOL_PREFIX}not-a-pid"
+    for folder in (stale, live, other):
+        (folder / "worker-1").mkdir(parents=True)
+    with LocalPool(fmus.fmi2, 1) as pool:
+        assert pool.workers == 1
+    assert not stale.exists() and live.exists() and other.exists()
