@@ -31,7 +31,15 @@ import numpy as np
 import cosim
 from cosim.errors import ConfigError, CosimError
 from cosim.sweep.cases import SECONDS_PER_RUN, SECONDS_PER_STEP, Case
-from cosim.sweep.worker import CRASHED, LOADING, TIMEOUT, PlantFiles, Trace, failure_row
+from cosim.sweep.worker import (
+    CRASHED,
+    IDLE,
+    LOADING,
+    TIMEOUT,
+    PlantFiles,
+    Trace,
+    failure_row,
+)
 
 Outcome = tuple[Case, dict, "np.ndarray | None"]
 BATCH_MAX = 16  # runs per task: a finished batch is journaled at once, so Ctrl-C loses < 16
@@ -73,6 +81,7 @@ TIMEOUT_MIN_S = 60.0
 # the FMU has as long again on top of the run's limit.
 STARTUP_LIMIT_S = 120.0
 STDERR_SHOWN = 300  # characters of a dead worker's last line of output put in its row
+BETWEEN_DEATHS = 2  # deaths of its worker before a run began that make it a "crashed" row
 
 
 def run_limit_s(case: Case, timeout_s: float | None = None) -> float:
@@ -159,7 +168,7 @@ class _Worker:
 
     def end(self, how: str, kill: bool = False) -> str:
         """Reap the process (killed first if `kill`); why its run ended, in words: how, where
-        its FMU was, and the last line it printed during the run."""
+        its FMU was (once it was ready), and the last line it printed during the run."""
         if kill:
             self.process.kill()
         try:
@@ -169,9 +178,8 @@ class _Worker:
             self.process.wait()
         self.conn.close()
         shutil.rmtree(self.tmp, ignore_errors=True)
-        where = self.trace.where()
         what = how or f"the worker process {_exit_text(self.process.returncode)}"
-        message = f"{what} {where}"
+        message = f"{what} {self.trace.where()}" if self.ready else what
         try:
             with self.output_path.open("rb") as f:
                 f.seek(self._said_from)
@@ -224,6 +232,7 @@ class LocalPool:
         _remove_stale_pools()
         self._folder = Path(tempfile.mkdtemp(prefix=f"{POOL_PREFIX}{os.getpid()}-"))
         self._started = 0
+        self._between: dict[str, int] = {}  # run id: its workers that died between runs
         self._pool: list[_Worker] = []
         try:
             for _ in range(self.workers):
@@ -292,12 +301,12 @@ class LocalPool:
                     try:
                         status, value = w.conn.recv()
                     except (EOFError, OSError):
-                        yield self._replace(w, CRASHED, "", fill)
+                        yield from self._replace(w, CRASHED, "", fill)
                         continue
                     except Exception as e:  # noqa: BLE001 - not a reply: the FMU wrote there?
-                        yield self._replace(w, CRASHED, f"the worker process sent a garbled "
-                                            f"reply ({type(e).__name__}) and was killed", fill,
-                                            kill=True)
+                        yield from self._replace(w, CRASHED, f"the worker process sent a "
+                                                 f"garbled reply ({type(e).__name__}) and was "
+                                                 "killed", fill, kill=True)
                         continue
                     if status == "error":
                         raise value
@@ -312,24 +321,38 @@ class LocalPool:
                     yield case, *value
                 elif w.process.poll() is not None and not w.conn.poll(0):
                     # dead, but its socket still open: a process it started holds it
-                    yield self._replace(w, CRASHED, "", fill)
+                    yield from self._replace(w, CRASHED, "", fill)
                 elif time.monotonic() > deadlines[w]:
                     limit = w.limit_s(self.timeout_s)
                     what = ("no result within" if w.ready else "the worker was not ready and "
                             "had no result within")
-                    yield self._replace(w, TIMEOUT, f"{what} {limit:g} s (the run's time "
-                                        "limit, [run] timeout_s): the worker was killed", fill)
+                    yield from self._replace(w, TIMEOUT, f"{what} {limit:g} s (the run's "
+                                             "time limit, [run] timeout_s): the worker was "
+                                             "killed", fill)
 
-    def _replace(self, w: _Worker, status: str, how: str, fill, kill: bool = False) -> Outcome:
+    def _replace(self, w: _Worker, status: str, how: str, fill,
+                 kill: bool = False) -> Iterator[Outcome]:
         """The row of the run `w` was on when it died or was killed; a new worker in its
-        place takes the runs queued behind it."""
-        case, rest = w.pending[0], list(w.pending)[1:]
+        place takes the runs queued behind it. A worker that died between runs (killed from
+        outside, say) blames no run: its runs go to the new worker, and only a run that saw
+        BETWEEN_DEATHS such deaths is a row. One that died before it was ready could not
+        start at all: WorkerLost, with what it printed."""
+        ready, between = w.ready, w.trace.cells[0] == IDLE and status == CRASHED
+        case, pending = w.pending[0], list(w.pending)
         wall_s = time.monotonic() - w.since
         message = w.end(how, kill=kill or status == TIMEOUT)
+        if not ready and status == CRASHED:
+            raise WorkerLost(f"a sweep worker could not start: {message}; every finished run "
+                             "is kept: re-run with --resume once it can")
         fresh = self._start()
         self._pool[self._pool.index(w)] = fresh
-        fill(fresh, rest)
-        return case, failure_row(status, message, wall_s), None
+        if between:
+            self._between[case.run_id] = self._between.get(case.run_id, 0) + 1
+        if between and self._between[case.run_id] < BETWEEN_DEATHS:
+            fill(fresh, pending)
+            return
+        fill(fresh, pending[1:])
+        yield case, failure_row(status, message, wall_s), None
 
     def close(self, abort: bool = False) -> None:
         """Stop the workers and reap them: asked to finish (a normal end), or terminated at

@@ -80,7 +80,7 @@ class PlantFiles:
 
 
 # Where a local worker's FMU is, the stage of a Trace (what its parent reports for a crash)
-IDLE, LOADING, RESET, INITIALISATION, STEPPING = range(5)
+IDLE, LOADING, RESET, INITIALISATION, STEPPING, RUNNING = range(6)  # IDLE: between runs
 TRACE_BYTES = 32  # four doubles: stage, time [s], FMI major version, Model Exchange (0 or 1)
 
 
@@ -119,7 +119,9 @@ class Trace:
             calls = ("the Model Exchange integration" if me
                      else f"{fmi}DoStep and the inputs and outputs around it")
             return f"in the step from t = {time_s:.6g} s ({calls})"
-        return "outside the FMU's calls"
+        if stage == RUNNING:
+            return "outside the FMU's calls (the controller's design, the master's loop)"
+        return "between runs"
 
 
 _trace: Trace | None = None  # set in a local worker process (main), None on Dask
@@ -183,7 +185,7 @@ def _plant(fmu: Path, spec: dict, plant_map: Path | None):
         except CosimError:  # an FMU that refuses to reset after an error: load it afresh
             plants.pop(key)[0].close()
             return _plant(fmu, spec, plant_map)
-    _stage(IDLE)  # the controller's design comes next, then the FMU's initialisation
+    _stage(RUNNING)  # the controller's design comes next, then the FMU's initialisation
     return plants[key]
 
 
@@ -254,6 +256,7 @@ def run_case(fmu: Path, spec: dict, plant_map: Path | None = None,
 def warm_up(fmu: Path, spec: dict, plant_map: Path | None = None) -> int:
     """Open this worker's plant ahead of the runs (benchmarks time the runs alone)."""
     _plant(fmu, spec, plant_map)
+    _stage(IDLE)
     return os.getpid()
 
 

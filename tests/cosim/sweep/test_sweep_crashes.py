@@ -206,3 +206,35 @@ def test_a_pool_removes_the_folders_of_pools_whose_process_is_gone(tmp_path, mon
     with LocalPool(fmus.fmi2, 1) as pool:
         assert pool.workers == 1
     assert not stale.exists() and live.exists() and other.exists()
+
+
+def test_a_worker_killed_between_runs_blames_no_run(fmus):
+    from cosim.sweep.cases import expand
+    from cosim.sweep.config import parse_config
+    from cosim.sweep.execute import LocalPool
+
+    cases = expand(parse_config({"run": {"stop_s": 0.05},
+                                 "factors": {"scenario.mass_kg": [1000.0, 1100.0, 1200.0]}}))
+    with LocalPool(fmus.fmi2, 2) as pool:
+        pool.warm_up(cases[0].spec)  # both ready, their FMU open, between runs
+        pool._pool[1].process.kill()
+        pool._pool[1].process.wait()
+        rows = [row for _, row, _ in pool.run(cases)]
+        assert pool._started == 3  # the killed worker was replaced
+    assert [r["status"] for r in rows] == ["completed"] * 3, [r["error"] for r in rows]
+
+
+def test_a_worker_that_cannot_start_says_what_it_printed(fmus, tmp_path, monkeypatch):
+    from cosim.sweep.execute import WorkerLost
+
+    broken = tmp_path / "python"
+    broken.write_text("#!/bin/sh\necho 'ModuleNotFoundError: No module named fmpy' >&2\n"
+                      "exit 1\n")
+    broken.chmod(0o755)
+    monkeypatch.setattr(sys, "executable", str(broken))
+    with pytest.raises(WorkerLost) as lost:
+        run_sweep({"run": {"stop_s": 0.05}}, out_dir=tmp_path / "out", workers=1,
+                  progress=None, plot=False)
+    assert str(lost.value).startswith("a sweep worker could not start: the worker process "
+                                      "exited with status 1; it printed last: "
+                                      "ModuleNotFoundError: No module named fmpy")

@@ -93,21 +93,24 @@ def test_a_killed_worker_costs_one_crashed_row_and_resume_runs_it_again(tmp_path
     os.kill(workers[0], signal.SIGKILL)
     stdout, stderr = sweep.communicate(timeout=120)
     kept = journal.read()
-    assert sweep.returncode == 1 and "Traceback" not in stderr, stderr
-    # the sweep went on: every run is a row, the one the killed worker was on "crashed"
+    assert "Traceback" not in stderr, stderr
+    # the sweep went on: every run is a row, the one the killed worker was on "crashed" (none
+    # if the kill fell between two runs: the runs go to the new worker, no run is blamed)
     assert len(kept) == 16, stdout
     crashed = [r for r in kept.values() if r["status"] == "crashed"]
-    assert len(crashed) == 1
-    error = crashed[0]["error"]
-    assert error.startswith("the worker process was killed by SIGKILL (Killed) "), error
-    # where its run was: most likely stepping (a run is ~0.1 s of steps), else just before
-    assert any(where in error for where in (
-        "in the step from t = ", "outside the FMU's calls", "while loading the FMU",
-        "during initialisation", "in fmi2Reset")), error
-    assert "1 failed (1 crashed)" in stdout and "--resume runs the 1 crashed" in stderr
+    assert len(crashed) <= 1 and sweep.returncode == len(crashed), stderr
+    for row in crashed:
+        error = row["error"]
+        assert error.startswith("the worker process was killed by SIGKILL (Killed) "), error
+        # where its run was: most likely stepping (a run is ~0.1 s of steps), else just before
+        assert any(where in error for where in (
+            "in the step from t = ", "outside the FMU's calls", "while loading the FMU",
+            "during initialisation", "in fmi2Reset")), error
+        assert "1 failed (1 crashed)" in stdout and "--resume runs the 1 crashed" in stderr
     assert set(pq.read_table(out / "sweep.parquet").column("run_id").to_pylist()) == set(kept)
     resumed = subprocess.run(command + ["--resume"], capture_output=True, text=True,
                              timeout=300)
     assert resumed.returncode == 0, resumed.stderr
-    assert "16 runs (1 run now, 15 from the journal)" in resumed.stdout
+    assert f"16 runs ({len(crashed)} run now, {16 - len(crashed)} from the journal)" in (
+        resumed.stdout)
     assert all(r["status"] == "completed" for r in journal.read().values())
