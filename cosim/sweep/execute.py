@@ -1,10 +1,12 @@
 """Where a sweep's runs execute: a local process pool, or an existing Dask cluster.
 
 Both yield (case, row, series) as runs finish, in any order; the caller journals each row at
-once. Locally every worker process opens the FMU once and reuses it (reset between runs); on
-Dask the FMU's bytes are broadcast to the workers once and written there, so no shared file
-system is needed. Start Dask workers with one thread each (`dask worker ADDRESS --nthreads 1
---nworkers N`): the master loop is Python, so threads in one process share one core.
+once. Locally every worker process opens the FMU once and reuses it (reset between runs), and
+a run whose FMU crashes or hangs its worker is a row ("crashed", "timeout"); on Dask the
+FMU's bytes are broadcast to the workers once and written there, so no shared file system is
+needed, and each Dask worker thread runs them in a local worker process of its own. Start
+Dask workers with one thread each (`dask worker ADDRESS --nthreads 1 --nworkers N`): a Dask
+worker lost (a node gone) then takes one run in flight with it, not one per thread.
 """
 
 from __future__ import annotations
@@ -52,8 +54,8 @@ WORKER_BYTES = 105e6
 
 
 class WorkerLost(CosimError):
-    """A worker died where no run could be blamed (opening the FMU ahead of the runs); the
-    finished rows are kept for --resume."""
+    """A worker could not start, or died where no run could be blamed (opening the FMU ahead
+    of the runs, a Dask task failing otherwise); the finished rows are kept for --resume."""
 
 
 def local_workers() -> int:
@@ -324,11 +326,10 @@ class LocalPool:
                     yield from self._replace(w, CRASHED, "", fill)
                 elif time.monotonic() > deadlines[w]:
                     limit = w.limit_s(self.timeout_s)
-                    what = ("no result within" if w.ready else "the worker was not ready and "
-                            "had no result within")
-                    yield from self._replace(w, TIMEOUT, f"{what} {limit:g} s (the run's "
-                                             "time limit, [run] timeout_s): the worker was "
-                                             "killed", fill)
+                    how = (f"no result within {limit:g} s (the run's time limit, [run] "
+                           "timeout_s): the worker was killed" if w.ready else
+                           f"it was not ready after {limit:g} s and was killed")
+                    yield from self._replace(w, TIMEOUT, how, fill)
 
     def _replace(self, w: _Worker, status: str, how: str, fill,
                  kill: bool = False) -> Iterator[Outcome]:
@@ -341,7 +342,7 @@ class LocalPool:
         case, pending = w.pending[0], list(w.pending)
         wall_s = time.monotonic() - w.since
         message = w.end(how, kill=kill or status == TIMEOUT)
-        if not ready and status == CRASHED:
+        if not ready:
             raise WorkerLost(f"a sweep worker could not start: {message}; every finished run "
                              "is kept: re-run with --resume once it can")
         fresh = self._start()
