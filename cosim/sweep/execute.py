@@ -212,6 +212,12 @@ def _remove_stale_pools() -> None:
             continue  # another user's process: alive
 
 
+def _cannot_start(e: OSError) -> str:
+    where = f" ({e.filename})" if e.filename else ""
+    return (f"cannot start a sweep worker: {e.strerror or e}{where}; every finished run is "
+            "kept: make room (or free processes) and re-run with --resume")
+
+
 class LocalPool:
     """`workers` processes, each keeping one open FMU across its runs, each on its own socket.
 
@@ -232,7 +238,10 @@ class LocalPool:
         if self.workers < 1:
             raise ConfigError(f"--workers must be at least 1, got {self.workers}")
         _remove_stale_pools()
-        self._folder = Path(tempfile.mkdtemp(prefix=f"{POOL_PREFIX}{os.getpid()}-"))
+        try:
+            self._folder = Path(tempfile.mkdtemp(prefix=f"{POOL_PREFIX}{os.getpid()}-"))
+        except OSError as e:
+            raise WorkerLost(_cannot_start(e)) from e
         self._started = 0
         self._between: dict[str, int] = {}  # run id: its workers that died between runs
         self._pool: list[_Worker] = []
@@ -245,7 +254,10 @@ class LocalPool:
 
     def _start(self) -> _Worker:
         self._started += 1
-        return _Worker(self._folder, f"worker-{self._started}")
+        try:
+            return _Worker(self._folder, f"worker-{self._started}")
+        except OSError as e:  # no room for its files, no more processes
+            raise WorkerLost(_cannot_start(e)) from e
 
     def warm_up(self, spec: dict, checkpoint: Callable[[], None] = _never) -> None:
         """Start every worker and open its FMU, so that what follows times the runs alone."""

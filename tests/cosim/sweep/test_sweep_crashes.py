@@ -238,3 +238,21 @@ def test_a_worker_that_cannot_start_says_what_it_printed(fmus, tmp_path, monkeyp
     assert str(lost.value).startswith("a sweep worker could not start: the worker process "
                                       "exited with status 1; it printed last: "
                                       "ModuleNotFoundError: No module named fmpy")
+
+
+def test_no_room_for_the_workers_files_is_a_one_line_error(tmp_path, fmus, monkeypatch):
+    import errno
+    import tempfile
+
+    from cosim.sweep.execute import WorkerLost
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), "/tmp/maglev-sweep-pool-1-x")
+
+    monkeypatch.setattr(tempfile, "mkdtemp", full)
+    with pytest.raises(WorkerLost) as lost:
+        run_sweep({"run": {"stop_s": 0.05}}, out_dir=tmp_path / "out", workers=1,
+                  progress=None, plot=False)
+    assert str(lost.value) == (
+        "cannot start a sweep worker: No space left on device (/tmp/maglev-sweep-pool-1-x); "
+        "every finished run is kept: make room (or free processes) and re-run with --resume")
