@@ -256,3 +256,18 @@ def test_no_room_for_the_workers_files_is_a_one_line_error(tmp_path, fmus, monke
     assert str(lost.value) == (
         "cannot start a sweep worker: No space left on device (/tmp/maglev-sweep-pool-1-x); "
         "every finished run is kept: make room (or free processes) and re-run with --resume")
+
+
+def test_the_default_time_limit_is_a_minute_or_twenty_times_the_expected_run():
+    from cosim.sweep.cases import expand
+    from cosim.sweep.config import parse_config
+    from cosim.sweep.execute import run_limit_s
+
+    def limit(run: dict, timeout_s=None) -> float:
+        return run_limit_s(expand(parse_config({"run": run}))[0], timeout_s)
+
+    assert limit({"stop_s": 5.0}) == 60.0  # 5 000 CS steps: ~17 ms expected
+    # 100 000 Model Exchange steps at 131 µs: ~13 s expected, 20 times that
+    assert limit({"stop_s": 100.0, "interface": "me"}) == pytest.approx(
+        20 * (100_001 * 131e-6 + 1e-3))
+    assert limit({"stop_s": 100.0, "interface": "me"}, timeout_s=5.0) == 5.0
