@@ -84,6 +84,7 @@ TIMEOUT_MIN_S = 60.0
 STARTUP_LIMIT_S = 120.0
 STDERR_SHOWN = 300  # characters of a dead worker's last line of output put in its row
 BETWEEN_DEATHS = 2  # deaths of its worker before a run began that make it a "crashed" row
+START_FAILURES = 3  # workers in a row dying before they are ready: they cannot start
 
 
 def run_limit_s(case: Case, timeout_s: float | None = None) -> float:
@@ -244,6 +245,7 @@ class LocalPool:
             raise WorkerLost(_cannot_start(e)) from e
         self._started = 0
         self._between: dict[str, int] = {}  # run id: its workers that died between runs
+        self._failed_starts = 0  # workers in a row that died before they were ready
         self._pool: list[_Worker] = []
         try:
             for _ in range(self.workers):
@@ -325,7 +327,7 @@ class LocalPool:
                     if status == "error":
                         raise value
                     if status == "ready":
-                        w.ready = True
+                        w.ready, self._failed_starts = True, 0
                         w.next_run()
                         continue
                     case = w.pending.popleft()
@@ -348,17 +350,23 @@ class LocalPool:
         """The row of the run `w` was on when it died or was killed; a new worker in its
         place takes the runs queued behind it. A worker that died between runs (killed from
         outside, say) blames no run: its runs go to the new worker, and only a run that saw
-        BETWEEN_DEATHS such deaths is a row. One that died before it was ready could not
-        start at all: WorkerLost, with what it printed."""
+        BETWEEN_DEATHS such deaths is a row. Nor does one that died before it was ready,
+        unless START_FAILURES in a row did so: then workers cannot start at all (a broken
+        environment), WorkerLost, with what the last one printed."""
         ready, between = w.ready, w.trace.cells[0] == IDLE and status == CRASHED
         case, pending = w.pending[0], list(w.pending)
         wall_s = time.monotonic() - w.since
         message = w.end(how, kill=kill or status == TIMEOUT)
         if not ready:
-            raise WorkerLost(f"a sweep worker could not start: {message}; every finished run "
-                             "is kept: re-run with --resume once it can")
+            self._failed_starts += 1
+            if self._failed_starts >= START_FAILURES:
+                raise WorkerLost(f"a sweep worker could not start: {message}; every finished "
+                                 "run is kept: re-run with --resume once it can")
         fresh = self._start()
         self._pool[self._pool.index(w)] = fresh
+        if not ready:
+            fill(fresh, pending)
+            return
         if between:
             self._between[case.run_id] = self._between.get(case.run_id, 0) + 1
         if between and self._between[case.run_id] < BETWEEN_DEATHS:

@@ -271,3 +271,17 @@ def test_the_default_time_limit_is_a_minute_or_twenty_times_the_expected_run():
     assert limit({"stop_s": 100.0, "interface": "me"}) == pytest.approx(
         20 * (100_001 * 131e-6 + 1e-3))
     assert limit({"stop_s": 100.0, "interface": "me"}, timeout_s=5.0) == 5.0
+
+
+def test_a_worker_killed_while_it_starts_blames_no_run(fmus):
+    from cosim.sweep.cases import expand
+    from cosim.sweep.config import parse_config
+    from cosim.sweep.execute import LocalPool
+
+    cases = expand(parse_config({"run": {"stop_s": 0.05},
+                                 "factors": {"scenario.mass_kg": [1000.0, 1100.0]}}))
+    with LocalPool(fmus.fmi2, 1) as pool:
+        pool._pool[0].process.kill()  # still importing (about a second)
+        rows = [row for _, row, _ in pool.run(cases)]
+        assert pool._started == 2
+    assert [r["status"] for r in rows] == ["completed"] * 2, [r["error"] for r in rows]
