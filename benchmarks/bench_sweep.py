@@ -5,7 +5,7 @@
 Each repetition starts a pool, opens the FMU in every worker (warm-up, not timed), then times
 `--runs` DOBC track runs (mass varied so that no two are the same). The co-simulation itself
 is timed in this process on one reused instance; the overhead per run is what a worker spends
-beyond the run as timed inside the worker (pickling the spec and row, the pool's queues, the
+beyond the run as timed inside the worker (pickling the spec and row, the pool's sockets, the
 parent's journaling): workers × wall time / runs − the median in-worker run time.
 """
 
