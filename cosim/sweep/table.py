@@ -11,7 +11,7 @@ other ids: it is another plant binary, and the id says so.
 | case, run_id             | position in the sweep, hash of all that determines the run |
 | <section>.<key>          | each factor's value (e.g. `scenario.mass_kg`, `plant.Rc`)  |
 | peak_gap_dev_m, ...      | every metric of summary.json (SI units, see cosim.metrics) |
-| actuator_limited_steps   | steps at the voltage limit (empty: crashed or timeout)     |
+| actuator_limited_steps   | steps at the voltage limit                                 |
 | pass.<limit>             | each Table II check (false for a run that did not finish)  |
 | table_ii_pass            | all four Table II checks pass                              |
 | status, error            | "completed", "error", "crashed" or "timeout", and why      |
@@ -20,10 +20,11 @@ other ids: it is another plant binary, and the id says so.
 a NaN output); its metrics are those of the steps it reached. "crashed": the FMU ended its
 worker process (a segfault, abort or exit; the error names the signal, the FMI call and the
 time reached); "timeout": the run took longer than its limit ([run] timeout_s) and its worker
-was killed. A crashed or timed-out row has no metric values (NaN, empty in the CSV): nothing
-of the run came back. --resume runs such rows again, since they say how the run's worker ended
-rather than what the run gives (a raised timeout_s, a machine less loaded, a lost cluster
-worker can change that); a deterministic crash costs one worker restart per resume.
+was killed. A crashed or timed-out row has no metric values and no actuator_limited_steps
+(null in Parquet, empty cells in the CSV): nothing of the run came back. --resume runs such
+rows again, since they say how the run's worker ended rather than what the run gives (a
+raised timeout_s, a machine less loaded, a lost cluster worker can change that); a
+deterministic crash costs one worker restart per resume.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from cosim.master import COLUMNS
 from cosim.metrics import METRICS
 
 NOT_ENDED = ("crashed", "timeout")  # runs whose worker died or was killed (cosim.sweep.worker)
+UNKNOWN_WHEN_NOT_ENDED = (*METRICS, "actuator_limited_steps")  # empty in such a row
 
 CHECKS = ("peak_gap_dev_m", "peak_u_coil_V", "settling_time_s", "steady_state_error_m")
 _ARROW = {str: pa.string(), bool: pa.bool_(), int: pa.int64(), float: pa.float64()}
@@ -62,7 +64,7 @@ def result_problem(row: dict) -> str | None:
     type), or None when it can."""
     for name, kind in RESULTS.items():
         value = row.get(name)
-        if value is None and name == "actuator_limited_steps" and row.get("status") in NOT_ENDED:
+        if value is None and name in UNKNOWN_WHEN_NOT_ENDED and row.get("status") in NOT_ENDED:
             continue  # not known: nothing of the run came back
         if kind is float:
             ok = isinstance(value, int | float) and not isinstance(value, bool)

@@ -200,10 +200,13 @@ CRASHED, TIMEOUT = NOT_ENDED
 
 
 def failure_row(status: str, message: str, wall_s: float) -> dict:
-    """The row of a run without results: every metric NaN, every check failed (a run that did
-    not finish has not shown it meets a limit), no count of limited steps (None: unknown)."""
-    row: dict = {key: math.nan for key in METRICS}
-    row["actuator_limited_steps"] = None if status in NOT_ENDED else 0
+    """The row of a run without results: every check failed (a run that did not finish has
+    not shown it meets a limit); for a run that ended its worker (NOT_ENDED) no metric and no
+    count of limited steps at all (None: nothing came back), else NaN metrics, as an error
+    before the first step leaves them."""
+    unknown = status in NOT_ENDED
+    row: dict = {key: None if unknown else math.nan for key in METRICS}
+    row["actuator_limited_steps"] = None if unknown else 0
     row |= {f"pass.{key}": False for key in CHECKS}
     row |= {"table_ii_pass": False, "status": status, "error": message, "wall_s": wall_s}
     return row

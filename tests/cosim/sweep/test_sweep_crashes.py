@@ -60,7 +60,7 @@ def check_not_ended(row: dict, status: str, *reasons: str) -> None:
     for reason in reasons:
         assert reason in row["error"], row["error"]
     # nothing of the run came back: no metric, no count, no check passed
-    assert all(math.isnan(row[k]) for k in METRIC_COLUMNS), row
+    assert all(row[k] is None for k in METRIC_COLUMNS), row
     assert row["actuator_limited_steps"] is None
     assert not row["table_ii_pass"] and not any(row[k] for k in row if k.startswith("pass."))
 
@@ -94,7 +94,8 @@ def test_a_run_that_ends_its_worker_is_a_row_and_the_sweep_goes_on(faulty, tmp_p
     assert {r["run_id"]: r["status"] for r in Journal(result.out_dir).read().values()} == {
         r["run_id"]: r["status"] for r in rows}
     csv = pyarrow.csv.read_csv(result.out_dir / "sweep.csv").to_pylist()
-    assert [r["actuator_limited_steps"] is None for r in csv] == [r in hit for r in rows]
+    for column in (*METRIC_COLUMNS, "actuator_limited_steps"):
+        assert [r[column] is None for r in csv] == [r in hit for r in rows], column
 
 
 def test_resume_runs_the_crashed_rows_again_and_keeps_the_completed_ones(faulty, tmp_path):
