@@ -1,7 +1,7 @@
 """A sweep's TOML configuration: the base run, the factors to vary, sampling and figures.
 
     [run]         plant (FMU path, relative to the config), plant_map, interface, rtol,
-                  step_s, stop_s, start_s
+                  step_s, stop_s, start_s, timeout_s (per run; cosim.sweep.execute.run_limit_s)
     [scenario]    name and any scenario option (speed_m_s, gradient, mass_kg, seed, ...)
     [controller]  name, the design options (controllers.design_options: observer_gain,
                   integral_weight, ...), voltage_limit, redesign
@@ -37,6 +37,7 @@ RUN_KEYS: dict[str, tuple[type, object]] = {
     "plant": (str, None), "plant_map": (str, None),
     **{key: (type(DEFAULTS[key]), DEFAULTS[key])
        for key in ("interface", "rtol", "step_s", "stop_s", "start_s")},
+    "timeout_s": (float, None),
 }
 # the controllers' design options (controllers.design) with their own defaults
 CONTROLLER_KEYS: dict[str, tuple[type, object]] = {

@@ -1,7 +1,9 @@
 """`run_sweep(config)`: expand the runs, execute what is missing, journal, table, figures.
 
-How a sweep ends. Finished: the table holds every run. A run that fails is a row. A worker
-lost, a journal or table that cannot be written: a CosimError, after the table of every
+How a sweep ends. Finished: the table holds every run. A run that fails is a row, and so is
+one whose FMU crashes or hangs its worker ("crashed", "timeout": cosim.sweep.execute; the
+worker is replaced and the sweep goes on; --resume runs those again). A Dask task that fails
+otherwise, a journal or table that cannot be written: a CosimError, after the table of every
 finished row is written. SIGINT (Ctrl-C) or SIGTERM: the workers are terminated and reaped
 within a few seconds, the table of every finished row is written, and SweepInterrupted (a
 KeyboardInterrupt) is raised; `maglev-cosim sweep` exits with 128 + the signal's number, 130
@@ -47,6 +49,7 @@ from cosim.sweep.execute import (
 from cosim.sweep.journal import Journal, SweepWarning, folder_lock
 from cosim.sweep.progress import Progress
 from cosim.sweep.table import (
+    NOT_ENDED,
     RESULTS,
     leftovers,
     result_problem,
@@ -88,7 +91,12 @@ class SweepResult:
 
     @property
     def failed(self) -> int:
+        """Runs that did not complete: errors, crashes and timeouts."""
         return sum(s != "completed" for s in self.table.column("status").to_pylist())
+
+    def count(self, status: str) -> int:
+        """Runs of this status ("completed", "error", "crashed", "timeout")."""
+        return self.table.column("status").to_pylist().count(status)
 
     def rows(self) -> list[dict]:
         return self.table.to_pylist()
@@ -192,7 +200,10 @@ def run_sweep(
             journal.clear()
             finished = {}
         wanted = {c.run_id for c in cases}
-        done = {rid: row for rid, row in finished.items() if rid in wanted}
+        # a crashed or timed-out run is run again (cosim.sweep.table: how its worker ended is
+        # no result of the run); its row stays in the journal until the new one follows it
+        done = {rid: row for rid, row in finished.items()
+                if rid in wanted and row["status"] not in NOT_ENDED}
         if save_series:
             (out / "series").mkdir(exist_ok=True)
             # a run journaled without its series (an earlier sweep without --save-series)
@@ -347,9 +358,10 @@ def _execute(cfg: SweepConfig, todo: list[Case], journal: Journal, scheduler: st
         _refuse_redesign_of_unmodelled(plant_map, fmu, cfg.run["interface"])
     stop.checkpoint()
     if scheduler:
-        pool = DaskPool(scheduler, fmu, plant_map)
+        pool = DaskPool(scheduler, fmu, plant_map, run_timeout_s=cfg.run["timeout_s"])
     else:  # no more workers than runs
-        pool = LocalPool(fmu, min(workers or local_workers(), len(todo)), plant_map)
+        pool = LocalPool(fmu, min(workers or local_workers(), len(todo)), plant_map,
+                         timeout_s=cfg.run["timeout_s"])
     if bar:
         bar.workers = pool.workers
     with pool:

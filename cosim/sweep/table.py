@@ -15,7 +15,17 @@ other ids: it is another plant binary, and the id says so.
 | pass.<limit>             | each Table II check (false for a run that did not finish,  |
 |                          | empty where it does not apply to the scenario: n/a)        |
 | table_ii_pass            | every Table II check that applies passes                   |
-| status, error            | "completed" or "error", and why it failed                  |
+| status, error            | "completed", "error", "crashed" or "timeout", and why      |
+
+"error": the run stopped with a reason of its own (an FMU error status, contact with the rail,
+a NaN output); its metrics are those of the steps it reached. "crashed": the FMU ended its
+worker process (a segfault, abort or exit; the error names the signal, the FMI call and the
+time reached); "timeout": the run took longer than its limit ([run] timeout_s) and its worker
+was killed. A crashed or timed-out row has no metric values and no actuator_limited_steps
+(null in Parquet, empty cells in the CSV): nothing of the run came back. --resume runs such
+rows again, since they say how the run's worker ended rather than what the run gives (a
+raised timeout_s, a machine less loaded, a lost cluster worker can change that); a
+deterministic crash costs one worker restart per resume.
 """
 
 from __future__ import annotations
@@ -33,6 +43,8 @@ from cosim.errors import CosimError
 from cosim.master import COLUMNS
 from cosim.metrics import CHECKS, METRICS
 
+NOT_ENDED = ("crashed", "timeout")  # runs whose worker died or was killed (cosim.sweep.worker)
+UNKNOWN_WHEN_NOT_ENDED = (*METRICS, "actuator_limited_steps")  # empty in such a row
 _ARROW = {str: pa.string(), bool: pa.bool_(), int: pa.int64(), float: pa.float64()}
 # what a worker puts in a row, with its type: a journaled row must have all of them; all but
 # the run's own time (wall_s, which differs from one run of a sweep to the next) are columns
@@ -53,6 +65,8 @@ def result_problem(row: dict) -> str | None:
         value = row.get(name)
         if value is None and name.startswith("pass.") and name in row:  # n/a
             continue
+        if value is None and name in UNKNOWN_WHEN_NOT_ENDED and row.get("status") in NOT_ENDED:
+            continue  # not known: nothing of the run came back
         if kind is float:
             ok = isinstance(value, int | float) and not isinstance(value, bool)
         else:
