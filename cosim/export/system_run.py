@@ -49,6 +49,10 @@ class FmuScenario:
         # when the disturbance begins: the track's start, if it has a gradient entry at all
         moving = numbers["speed_m_s"] * numbers["gradient"] != 0.0
         self.start_s = numbers["start_s"] if moving else 0.0
+        # which of the project's scenarios its numbers make it, for the checks that apply
+        # (cosim.metrics): a gradient entry, else a load ramp, else no disturbance
+        ramp = numbers["mass_start_kg"] != numbers["mass_end_kg"]
+        self.kind = "track" if moving else "load" if ramp else "none"
         self.numbers = {k: numbers[k] for k in sorted(parameters or starts)
                         if k in self._vrs}
 
@@ -199,10 +203,11 @@ def run_system(path: str | Path, stop_s: float, coupling: str = "gauss-seidel",
     design = PAPER.with_values(**{k: v for k, v in (plant_parameters or {}).items()
                                   if k in PAPER.as_dict()})
     limits = table_ii_limits(design.Go, design.Io, design.Rc)
-    checks = table_ii_checks(traj.metrics, limits)
+    checks = table_ii_checks(traj.metrics, limits, scenario.kind)
     if traj.status != "completed":
         for check in checks.values():  # a run that stopped early has not shown it meets one
-            check["pass"] = False
+            if check["pass"] is not None:  # ... of those that apply (None: n/a)
+                check["pass"] = False
     config = {"system": str(path), "plant": files["plant"].name, "interface": "cs",
               "controller": files["controller"].name, "scenario": scenario.describe(),
               "step_s": step_s, "start_s": start_s, "stop_s": stop_s, "coupling": coupling,

@@ -32,9 +32,14 @@ def faulty(tmp_path_factory):
 
 def write_sweep(folder: Path, fmu: Path, fault: str, call: str = "doStep",
                 run: str = "", masses: str = "1000.0, 1100.0") -> Path:
-    parameters = "\n".join(f"{k} = {v}" for k, v in
+    # a stand-in that holds its equilibrium whatever its inputs: designed from the analytic
+    # model and not checked for a plant's behaviour (its fault would end those experiments);
+    # its switches are no Table I parameters
+    parameters = "\n".join(f'{k} = {{ value = {v}, paper = "none" }}' for k, v in
                            fault_parameters(fault, FAULT_S, call=call).items())
-    (folder / "map.toml").write_text(project_map(fmu, tail=f"[parameters]\n{parameters}\n"))
+    (folder / "map.toml").write_text(project_map(
+        fmu, plant='linear_model = "analytic"\nbehaviour_check = false',
+        tail=f"[parameters]\n{parameters}\n"))
     config = folder / "sweep.toml"
     config.write_text(f"""\
 [run]
