@@ -1,5 +1,6 @@
-"""`maglev-cosim export-controller` (the discrete controller as FMI 2.0 and 3.0 FMUs) and
-`maglev-cosim export-system` (the closed loop as an SSP 1.0 archive).
+"""`maglev-cosim export-controller` (the discrete controller as FMI 2.0 and 3.0 FMUs),
+`maglev-cosim export-system` (the closed loop as an SSP 1.0 archive) and
+`maglev-cosim export-crosscheck` (the plant-only regression cases as FMI cross-check folders).
 
 cosim/cli.py wires them in with `add_parser(subparsers)` and dispatches to `COMMANDS`.
 """
@@ -39,7 +40,7 @@ def _design_options(p: argparse.ArgumentParser) -> None:
 
 
 def add_parser(subparsers) -> None:
-    """Add the `export-controller` and `export-system` sub-commands."""
+    """Add the `export-controller`, `export-system` and `export-crosscheck` sub-commands."""
     from cosim.cli import _add_scenario_options  # the scenario options of `run`
 
     p = subparsers.add_parser(
@@ -63,6 +64,14 @@ def add_parser(subparsers) -> None:
     s.add_argument("--out", type=Path, required=True, metavar="FILE.ssp",
                    help="the archive to write (replaced if there)")
     _add_scenario_options(s)
+    x = subparsers.add_parser(
+        "export-crosscheck", help="the plant-only regression cases as FMI cross-check folders",
+        description="Write the plant-only cases of the project's regression suite "
+        "(tests/reference/suite.toml) in the FMI cross-check layout: "
+        "fmus/<2.0|3.0>/<cs|me>/<platform>/maglev-cosim/<version>/<model>/ with the FMU, "
+        "_in.csv, _ref.csv, _ref.opt and a ReadMe.md; each case is checked before and after.")
+    x.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="the tree's root (made if missing; model folders there are replaced)")
 
 
 def _designed(args: argparse.Namespace) -> DiscreteController:
@@ -160,4 +169,20 @@ def run_system(args: argparse.Namespace, progress):
                        record_every=args.record_every, progress=progress)
 
 
-COMMANDS = {"export-controller": export_controller, "export-system": export_system_command}
+def export_crosscheck_command(args: argparse.Namespace) -> int:
+    """Write the cross-check tree under --out and say what it holds."""
+    from cosim.export.crosscheck import export_crosscheck
+    from cosim.regress.runner import DEFAULT_SUITE
+
+    if not DEFAULT_SUITE.is_file():  # an installed wheel has no tests/
+        raise ConfigError("export-crosscheck exports the project's regression suite "
+                          "(tests/reference/suite.toml), which is part of a checkout of "
+                          "maglev-cosim, not of an installed package: run from a checkout")
+    for exported in export_crosscheck(args.out):
+        print(f"wrote {exported.folder} (case {exported.case})")
+    print(f"check it with `maglev-cosim regress --crosscheck {args.out}`")
+    return 0
+
+
+COMMANDS = {"export-controller": export_controller, "export-system": export_system_command,
+            "export-crosscheck": export_crosscheck_command}
