@@ -94,16 +94,18 @@ def model_folder(out: Path, case: FmuCase) -> Path:
             / tool_version() / md.modelName)
 
 
-def _readme(case: FmuCase, model: str, fmu_name: str, suite_path: Path, check) -> str:
+def _readme(case: FmuCase, model: str, fmu_name: str, suite, check) -> str:
     import fmpy
 
     worst = max(check.comparison.signals, key=lambda s: s.ratio)
-
+    agreement = ("identical to it at every row" if worst.worst_error == 0 else
+                 f"the largest difference relative to its tolerance: {worst.describe()}")
+    committed = suite.reference_dir / case.name
     return f"""# {model} ({case.interface.upper()}, FMI {case.model_description().fmiVersion})
 
 The maglev suspension plant of maglev-cosim (the paper's electromagnet and suspended mass,
 docs/model.md), alone, driven by steps in its three inputs: the regression case
-`{case.name}` of `{suite_path.name}`, exported by `maglev-cosim export-crosscheck` with
+`{case.name}` of `{suite.path.name}`, exported by `maglev-cosim export-crosscheck` with
 maglev-cosim {tool_version()} and FMPy {fmpy.__version__}.
 
 - `{model}.fmu`: `{fmu_name}` as built by maglev-cosim (`maglev-cosim build-fmu`)
@@ -115,10 +117,10 @@ maglev-cosim {tool_version()} and FMPy {fmpy.__version__}.
 - `{model}_ref.opt`: StartTime, StopTime, StepSize (the communication step), RelTol
 
 Before it was written, this run passed the regression check of `{case.name}` against its
-committed reference (`tests/reference/{case.name}/`, the suite's tolerances); worst signal
-{worst.describe()}. The folder then passed `maglev-cosim regress --crosscheck` (each signal
-within a millionth of its range in `_ref.csv`, at every row). No `_cc` files: the FMI
-Compliance Checker was not run.
+committed reference (`{committed.parent.name}/{case.name}/`, the suite's tolerances), {agreement}.
+
+The folder then passed `maglev-cosim regress --crosscheck` (each signal within a millionth of
+its range in `_ref.csv`, at every row). No `_cc` files: the FMI Compliance Checker was not run.
 """
 
 
@@ -149,7 +151,7 @@ def _write_folder(case: FmuCase, folder: Path, suite, check) -> None:
     files = {f"{model}.fmu": lambda p: shutil.copyfile(fmu, p),
              f"{model}_ref.csv": lambda p: write_csv(str(p), case.stored_rows(check.result)),
              f"{model}_ref.opt": lambda p: p.write_text(opt, encoding="utf-8"),
-             "ReadMe.md": lambda p: p.write_text(_readme(case, model, fmu.name, suite.path, check),
+             "ReadMe.md": lambda p: p.write_text(_readme(case, model, fmu.name, suite, check),
                                                  encoding="utf-8")}
     if inputs is not None:
         table = read_csv(inputs, repeated_times=True)
