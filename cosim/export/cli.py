@@ -56,9 +56,10 @@ def add_parser(subparsers) -> None:
         description="Write the plant, the controller and the scenario as FMI 2.0 FMUs with "
         "their connections, parameter set and default experiment into one SSP 1.0 archive.")
     _design_options(s)
-    s.add_argument("--scenario", choices=("track", "load", "none"), default=DEFAULTS["scenario"],
+    s.add_argument("--scenario", choices=("track", "load", "random", "none"),
+                   default=DEFAULTS["scenario"],
                    help="disturbance scenario, docs/model.md (default track; the random "
-                   "track is not exported)")
+                   "track's draws are made for the archive's step and stop)")
     s.add_argument("--stop", type=number(float), default=DEFAULTS["stop_s"], metavar="T",
                    help=f"stop time of the default experiment [s] (default {DEFAULTS['stop_s']:g})")
     s.add_argument("--out", type=Path, required=True, metavar="FILE.ssp",

@@ -19,7 +19,7 @@ from controllers.discrete import DiscreteController
 from cosim.errors import OutputError
 from cosim.export.controller import INPUTS as CONTROLLER_INPUTS
 from cosim.export.controller import build_controller_fmus, controller_variables
-from cosim.export.scenario import build_scenario_fmus, scenario_variables
+from cosim.export.scenario import Grid, build_scenario_fmus, scenario_variables
 from cosim.plant.roles import OperatingPoint
 from cosim.scenarios import Scenario
 
@@ -74,7 +74,8 @@ def _units(root: ET.Element, used: set[str]) -> None:
 def system_structure(controller: DiscreteController, op: OperatingPoint, scenario: Scenario,
                      start_s: float, stop_s: float) -> ET.Element:
     """SystemStructure.ssd of the closed loop."""
-    interfaces = {"scenario": _interface(scenario_variables(scenario)),
+    grid = scenario_grid(scenario, start_s, stop_s, controller.step_s)
+    interfaces = {"scenario": _interface(scenario_variables(scenario, grid)),
                   "controller": _interface(controller_variables(controller, op)),
                   "plant": list(_PLANT_CONNECTORS)}
     root = ET.Element(f"{{{SSD}}}SystemStructureDescription", version="1.0",
@@ -110,13 +111,21 @@ def system_structure(controller: DiscreteController, op: OperatingPoint, scenari
     return root
 
 
+def scenario_grid(scenario: Scenario, start_s: float, stop_s: float,
+                  step_s: float) -> Grid | None:
+    """The grid a random track's FMU is drawn for: the loop's (None for the other scenarios,
+    whose FMUs are functions of time)."""
+    return Grid(start_s, step_s, stop_s) if scenario.random is not None else None
+
+
 def parameter_values(controller: DiscreteController, op: OperatingPoint,
-                     scenario: Scenario) -> ET.Element:
-    """closed_loop.ssv: every parameter of the controller and the scenario, by component."""
+                     scenario: Scenario, grid: Grid | None = None) -> ET.Element:
+    """closed_loop.ssv: every parameter of the controller and the scenario (the random
+    track's for `grid`), by component."""
     root = ET.Element(f"{{{SSV}}}ParameterSet", version="1.0", name="closed_loop")
     parameters = ET.SubElement(root, f"{{{SSV}}}Parameters")
     for component, variables in (("controller", controller_variables(controller, op)),
-                                 ("scenario", scenario_variables(scenario))):
+                                 ("scenario", scenario_variables(scenario, grid))):
         for v in variables:
             if v.causality == "parameter":
                 p = ET.SubElement(parameters, f"{{{SSV}}}Parameter", name=f"{component}.{v.name}")
@@ -142,7 +151,8 @@ def export_system(controller: DiscreteController, op: OperatingPoint, scenario: 
         raise OutputError(f"--out {out}: the folder {out.parent} does not exist")
     with tempfile.TemporaryDirectory(prefix="maglev-ssp-") as tmp:
         controllers = build_controller_fmus(controller, op, Path(tmp) / "controller")
-        scenarios = build_scenario_fmus(scenario, Path(tmp) / "scenario")
+        grid = scenario_grid(scenario, start_s, stop_s, controller.step_s)
+        scenarios = build_scenario_fmus(scenario, Path(tmp) / "scenario", grid=grid)
         files = {"plant": Path(plant_fmu), "controller": controllers.fmi2,
                  "scenario": scenarios.fmi2}
         partial = out.with_name(f".{out.name}.{os.getpid()}.tmp")
@@ -150,7 +160,8 @@ def export_system(controller: DiscreteController, op: OperatingPoint, scenario: 
             with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
                 z.writestr("SystemStructure.ssd",
                            _xml(system_structure(controller, op, scenario, start_s, stop_s)))
-                z.writestr(PARAMETER_SET, _xml(parameter_values(controller, op, scenario)))
+                z.writestr(PARAMETER_SET, _xml(parameter_values(controller, op, scenario,
+                                                                grid)))
                 for name, fmu in COMPONENTS.items():
                     z.write(files[name], f"resources/{fmu}")
             partial.replace(out)

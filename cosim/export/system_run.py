@@ -46,18 +46,39 @@ class FmuScenario:
                               "parameter set names it)")
         starts = {v.name: float(v.start) for v in md.modelVariables if v.start is not None}
         numbers = {**starts, **parameters}
-        # when the disturbance begins: the track's start, if it has a gradient entry at all
-        moving = numbers["speed_m_s"] * numbers["gradient"] != 0.0
-        self.start_s = numbers["start_s"] if moving else 0.0
-        # which of the project's scenarios its numbers make it, for the checks that apply
-        # (cosim.metrics): a gradient entry, else a load ramp, else no disturbance
-        ramp = numbers["mass_start_kg"] != numbers["mass_end_kg"]
-        self.kind = "track" if moving else "load" if ramp else "none"
+        self._all = numbers
+        if "seed" in numbers:  # the random track's draws on a grid (cosim.export.scenario)
+            self.start_s, self.kind = 0.0, "random"
+        else:
+            # when the disturbance begins: the track's start, if it has a gradient entry
+            moving = numbers["speed_m_s"] * numbers["gradient"] != 0.0
+            self.start_s = numbers["start_s"] if moving else 0.0
+            # which of the project's scenarios its numbers make it, for the checks that
+            # apply (cosim.metrics): a gradient entry, else a load ramp, else no disturbance
+            ramp = numbers["mass_start_kg"] != numbers["mass_end_kg"]
+            self.kind = "track" if moving else "load" if ramp else "none"
         self.numbers = {k: numbers[k] for k in sorted(parameters or starts)
                         if k in self._vrs}
 
     def describe(self) -> dict:
         return {"name": f"FMU {self.path.name}", **self.numbers}
+
+    def check_grid(self, start_s: float, stop_s: float, step_s: float) -> None:
+        """A random track's FMU holds draws for one grid only: a run on another is refused
+        before it starts (the FMU would refuse it at the first step off its grid)."""
+        if self.kind != "random":
+            return
+        n = self._all
+        if (n["grid_start_s"], n["grid_step_s"]) != (start_s, step_s):
+            raise ConfigError(f"{self.path.name}: its random track is drawn from "
+                              f"{n['grid_start_s']:g} s in steps of {n['grid_step_s']:g} s, "
+                              f"the loop runs from {start_s:g} s in steps of {step_s:g} s: "
+                              "export the system again")
+        if stop_s > n["grid_end_s"] + 1e-9 * step_s:
+            raise ConfigError(f"--stop {stop_s:g} s is beyond the random track's draws in "
+                              f"the archive (to {n['grid_end_s']:g} s): run with --stop "
+                              f"{n['grid_end_s']:g}, or export the system with --stop "
+                              f"{stop_s:g}")
 
     def sampler(self, step_s: float):
         from fmpy import extract
@@ -197,6 +218,7 @@ def run_system(path: str | Path, stop_s: float, coupling: str = "gauss-seidel",
         plant_parameters = parameters["plant"] or None
         with open_plant(files["plant"]) as plant, controller, FmuScenario(
                 files["scenario"], parameters["scenario"], start_s) as scenario:
+            scenario.check_grid(start_s, stop_s, step_s)
             traj = simulate(plant, controller, scenario, start_s, stop_s, step_s,
                             plant_parameters, record_every=record_every, progress=progress,
                             coupling=coupling, operating_point=op)

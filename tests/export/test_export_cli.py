@@ -65,8 +65,6 @@ def test_export_system_refuses_bad_input_in_one_line(tmp_path):
                     "--stop 1")
     _one_line_error(_cli("export-system", "--jerk-m-s3", "-1", "--out", str(tmp_path / "a.ssp")),
                     "--jerk-m-s3")
-    _one_line_error(_cli("export-system", "--scenario", "random", "--out",
-                         str(tmp_path / "a.ssp")), "--scenario")
     assert not list(tmp_path.glob("*.ssp")) and not list(tmp_path.glob(".*tmp"))
 
 

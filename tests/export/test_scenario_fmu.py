@@ -48,6 +48,6 @@ def test_outputs_are_the_sampled_scenario(load_scenario_fmus, version, name, opt
     assert np.ptp(rail) > 0 or name == "none"
 
 
-def test_the_random_track_is_refused():
-    with pytest.raises(ConfigError, match="'random' cannot be exported"):
+def test_the_random_track_needs_its_grid():
+    with pytest.raises(ConfigError, match="give the start, step and stop"):
         scenario_numbers(make_scenario("random", nominal_mass_kg=PAPER.Ms))
