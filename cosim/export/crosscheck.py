@@ -60,6 +60,8 @@ def as_jumps(table: np.ndarray) -> np.ndarray:
     changes at row k, the row before is repeated at row k's time, so that linear
     interpolation between the rows is flat between changes and jumps at them."""
     names = table.dtype.names
+    if len(names) == 1:  # no input column: nothing changes
+        return table
     values = np.column_stack([table[n] for n in names[1:]])
     times = table["time"]
     rows = [(times[0], values[0])]
@@ -104,8 +106,8 @@ def _readme(case: FmuCase, model: str, fmu_name: str, suite, check) -> str:
     return f"""# {model} ({case.interface.upper()}, FMI {case.model_description().fmiVersion})
 
 The maglev suspension plant of maglev-cosim (the paper's electromagnet and suspended mass,
-docs/model.md), alone, driven by steps in its three inputs: the regression case
-`{case.name}` of `{suite.path.name}`, exported by `maglev-cosim export-crosscheck` with
+docs/model.md), alone, driven from its inputs: the regression case `{case.name}` of
+`{suite.path.name}`, exported by `maglev-cosim export-crosscheck` with
 maglev-cosim {tool_version()} and FMPy {fmpy.__version__}.
 
 - `{model}.fmu`: `{fmu_name}` as built by maglev-cosim (`maglev-cosim build-fmu`)
