@@ -104,6 +104,38 @@ def test_fmpy_as_importing_tool_passes(tree, version, interface):
     assert validate_result(result, ref, opt["StartTime"], opt["StopTime"]) is not None
 
 
+def test_fmpy_validates_an_importers_results_against_the_tree(tree, tmp_path):
+    """The other half of FMPy's vendor-repository validation: FMPy's results for the 2.0
+    folders, filed under results/ as an importing tool files them (`passed`, `_out.csv`), are
+    checked against the exported references by validate_repo; a result that is off is a
+    problem there."""
+    from fmpy.util import write_csv
+
+    repo = tmp_path / "repo"
+    shutil.copytree(tree, repo)
+    for offset, expected in ((0.0, []), (0.3, ["outside epsilon band"])):
+        for interface in ("cs", "me"):
+            folder = _folder(repo, "2.0", interface)
+            ref = fmpy_read_csv(str(folder / f"{MODEL}_ref.csv"))
+            result = fmpy.simulate_fmu(
+                str(folder / f"{MODEL}.fmu"), validate=False, step_size=1e-3, stop_time=0.4,
+                relative_tolerance=1e-10,
+                fmi_type="CoSimulation" if interface == "cs" else "ModelExchange",
+                input=fmpy_read_csv(str(folder / f"{MODEL}_in.csv")),
+                output=list(ref.dtype.names[1:]))
+            for name in ref.dtype.names[1:]:
+                result[name] += offset * np.ptp(ref[name])
+            out = (repo / "results" / "2.0" / interface / fmpy.platform / "FMPy"
+                   / fmpy.__version__ / "maglev-cosim" / tool_version() / MODEL)
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "passed").write_text("")
+            write_csv(str(out / f"{MODEL}_out.csv"), result)
+        count, results, problems = validate_repo(str(repo))
+        assert (count, results) == (4, 2)
+        assert len(problems) == len(expected) * 2
+        assert all(expected[0] in p for p in problems) if expected else problems == []
+
+
 def test_regress_reads_the_tree_back_and_passes(tree):
     done = _cli("regress", "--crosscheck", str(tree))
     assert done.returncode == 0, done.stdout + done.stderr
