@@ -24,7 +24,7 @@ import numpy as np
 from controllers.discrete import DiscreteController
 from cosim.coupling import JacobiController
 from cosim.errors import ConfigError, SimulationError
-from cosim.metrics import MetricsStream
+from cosim.metrics import MetricsStream, Stretch
 from cosim.options import check
 from cosim.plant import FmuPlant
 from cosim.plant.roles import OperatingPoint, PlantInterface
@@ -38,7 +38,6 @@ _COL = {name: i for i, name in enumerate(COLUMNS)}
 # the other columns follow from these or from the scenario
 _BUFFERED = ("gap", "current", "velocity", "u_coil", "d_hat_1", "d_hat_2", "d_hat_3")
 _BUFFERED_AT = np.array([_COL[name] for name in _BUFFERED])  # their columns in the recording
-_GAP, _VELOCITY, _U = (_BUFFERED.index(name) for name in ("gap", "velocity", "u_coil"))
 
 
 @dataclass
@@ -146,9 +145,13 @@ def simulate(
         first = -(-done // record_every) * record_every
         kept = slice(first // record_every, (reached - 1) // record_every + 1)
         data[kept, _BUFFERED_AT] = buffer[first - k0:reached - k0:record_every]
-        fed = buffer[done - k0:reached - k0]
-        stream.update(start_s + step_s * np.arange(done, reached, dtype=float),
-                      fed[:, _GAP] - gap_m, fed[:, _U], fed[:, _VELOCITY])
+        fed = slice(done - k0, reached - k0)
+        # every signal of these steps, by its recording column, for any metric (views: the
+        # buffer's columns and the chunk's scenario samples behind rail_at and mass_at)
+        signals = {name: buffer[fed, i] for i, name in enumerate(_BUFFERED)}
+        signals.update(time=start_s + step_s * np.arange(done, reached, dtype=float),
+                       rail_velocity=rail_at.obj[fed], mass=mass_at.obj[fed])
+        stream.update(Stretch.of(signals, op))
 
     n_hat = controller.n_estimates
     controller.reset()

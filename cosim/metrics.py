@@ -25,8 +25,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from cosim.plant.roles import OperatingPoint
 
 SETTLING_BAND = 0.02  # settling: within 2 % of the peak deviation
 NOT_SETTLED = "not settled by the stop time"  # the note of a settling check that fails so
@@ -43,21 +47,55 @@ def _settling_scenarios(scenario: str) -> bool:
     return settles(scenario)
 
 
+class Signals(Protocol):
+    """Recorded signals by the recording's column names (cosim.master COLUMNS): a dict of
+    them, or a Trajectory."""
+
+    def __getitem__(self, name: str) -> np.ndarray: ...
+
+
 @dataclass(frozen=True)
 class Stretch:
-    """Consecutive steps of a run (or all of them): 1-D arrays in time order, SI units."""
+    """Consecutive steps of a run (or all of them): every signal the loop records, as 1-D
+    arrays of one length in time order, SI units, deviations where docs/model.md defines them
+    (x = [I − Io, Ż, G − Go], u = V − Vo). `Stretch.of` makes one from recorded signals, so
+    that the master's stream and a whole run's `compute_metrics` see the same numbers."""
 
     time_s: np.ndarray
-    gap_dev_m: np.ndarray  # gap − Go
+    gap_dev_m: np.ndarray  # G − Go
+    current_dev_A: np.ndarray  # I − Io
+    velocity_m_s: np.ndarray  # Ż, the magnet's vertical velocity
     u_coil_V: np.ndarray  # V_coil − Vo
-    velocity_m_s: np.ndarray  # the magnet's vertical velocity
+    rail_velocity_m_s: np.ndarray  # ż_t, the disturbance d (held over the step)
+    mass_kg: np.ndarray  # M, the suspended mass (held over the step)
+    d_hat_1: np.ndarray  # the observer's estimates d̂ (0 without an observer)
+    d_hat_2: np.ndarray
+    d_hat_3: np.ndarray
+
+    def __post_init__(self) -> None:
+        # a column of another length would give a metric of other steps than the rest
+        lengths = {name: np.shape(value) for name, value in vars(self).items()}
+        if len(set(lengths.values())) != 1 or len(lengths["time_s"]) != 1:
+            raise ValueError(f"a Stretch needs 1-D signals of one length, not {lengths}")
+
+    @classmethod
+    def of(cls, signals: Signals, op: OperatingPoint) -> Stretch:
+        """The stretch of recorded signals (every step of them), about the operating point
+        `op` the controller regulated."""
+        return cls(
+            time_s=signals["time"], gap_dev_m=signals["gap"] - op.gap_m,
+            current_dev_A=signals["current"] - op.current_A, velocity_m_s=signals["velocity"],
+            u_coil_V=signals["u_coil"], rail_velocity_m_s=signals["rail_velocity"],
+            mass_kg=signals["mass"], d_hat_1=signals["d_hat_1"], d_hat_2=signals["d_hat_2"],
+            d_hat_3=signals["d_hat_3"])
 
 
 @dataclass(frozen=True)
 class Computation:
     """How one metric is computed: over a whole run at once (`whole`, the definition), and
     fed in consecutive stretches (`start`, then `feed` per stretch, then `value`), which must
-    give the same number (tests/cosim/test_metrics.py)."""
+    give the same number (tests/cosim/test_metrics.py). The master's stretches are views of
+    its buffer of one chunk, overwritten by the next: a state keeps numbers, never arrays."""
 
     whole: Callable[[Stretch, float], float]  # (the run, scenario start) → value
     start: object  # the state before any step
@@ -232,14 +270,12 @@ class MetricsStream:
         """How many steps have been fed."""
         return self._state[0]
 
-    def update(self, time_s: np.ndarray, gap_dev_m: np.ndarray, u_coil_V: np.ndarray,
-               velocity_m_s: np.ndarray) -> None:
-        """The next len(time_s) steps (the 1-D arrays of one stretch, in time order)."""
-        if len(time_s) == 0:
+    def update(self, stretch: Stretch) -> None:
+        """The next steps, in time order after those fed before."""
+        if len(stretch.time_s) == 0:
             return
-        stretch = Stretch(time_s, gap_dev_m, u_coil_V, velocity_m_s)
         steps, states = self._state
-        self._state = (steps + len(time_s), tuple(
+        self._state = (steps + len(stretch.time_s), tuple(
             m.compute.feed(state, stretch)
             for m, state in zip(REGISTRY.values(), states, strict=True)))
 
@@ -252,15 +288,11 @@ class MetricsStream:
                 for m, state in zip(REGISTRY.values(), states, strict=True)}
 
 
-def compute_metrics(
-    time_s: np.ndarray, gap_dev_m: np.ndarray, u_coil_V: np.ndarray, velocity_m_s: np.ndarray,
-    scenario_start_s: float,
-) -> dict[str, float]:
-    """The metrics of a whole series at once (every row a step), by each one's definition;
+def compute_metrics(run: Stretch, scenario_start_s: float) -> dict[str, float]:
+    """The metrics of a whole run at once (every step in `run`), by each one's definition;
     a run computes them with `MetricsStream` from every step, whatever it records."""
-    if len(time_s) == 0:
+    if len(run.time_s) == 0:
         return dict.fromkeys(METRICS, float("nan"))
-    run = Stretch(time_s, gap_dev_m, u_coil_V, velocity_m_s)
     return {m.name: m.compute.whole(run, scenario_start_s) for m in REGISTRY.values()}
 
 

@@ -15,7 +15,7 @@ from faults import FAULT_INTERFACE, fault_fmus_in, fault_parameters
 from controllers import design_controller, paper_model
 from cosim.errors import ConfigError, SimulationError
 from cosim.master import CHUNK_STEPS, COLUMNS, Trajectory, simulate
-from cosim.metrics import compute_metrics
+from cosim.metrics import Stretch, compute_metrics
 from cosim.plant import FmuPlant
 from cosim.plant.roles import own_plant_interface
 from cosim.scenarios import make_scenario
@@ -189,7 +189,7 @@ def test_memory_is_the_recording_plus_a_constant(fmus):
 
 def reference_metrics(traj) -> dict[str, float]:
     """The metrics of a full-rate recording, by the table's definition on the whole series."""
-    return compute_metrics(traj["time"], traj["gap_dev"], traj["u_coil"], traj["velocity"], 0.0)
+    return compute_metrics(Stretch.of(traj, INTERFACE.operating_point), 0.0)
 
 
 def assert_same_metrics(got: dict, want: dict) -> None:

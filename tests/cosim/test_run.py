@@ -212,7 +212,9 @@ def run_faulty(faulty, fault: str, call: str = "doStep", **options):
 
 
 def test_a_run_that_fails_has_the_metrics_of_every_step_reached(faulty):
-    from cosim.metrics import compute_metrics
+    from faults import FAULT_INTERFACE
+
+    from cosim.metrics import Stretch, compute_metrics
 
     full = run_faulty(faulty, "nan")
     thin = run_faulty(faulty, "nan", record_every=1000)
@@ -221,7 +223,7 @@ def test_a_run_that_fails_has_the_metrics_of_every_step_reached(faulty):
     assert len(thin.trajectory.data) == 1  # t = 0 only, but the metrics know t = 0.05 s
     t = full.trajectory
     assert thin.metrics == full.metrics == compute_metrics(
-        t["time"], t["gap_dev"], t["u_coil"], t["velocity"], 0.0)
+        Stretch.of(t, FAULT_INTERFACE.operating_point), 0.0)
 
 
 def test_a_run_that_reaches_no_step_has_no_metric(faulty, tmp_path):
