@@ -8,9 +8,9 @@ controller) and the plant's per-step FMI calls (set inputs, save the state where
 restore it, doStep, get outputs; one driver call for Model Exchange), so a step costs about
 twice the bare FMI calls (benchmarks/bench_master.py). Steps are stored in a buffer of one
 chunk (CHUNK_STEPS); once per chunk, vectorised, they feed the metrics
-(cosim.metrics.MetricsStream: every step, in constant memory) and the kept rows are copied
-into the recording, so that `record_every` thins the file and never a metric, and memory is
-the recording plus a constant.
+(cosim.metrics.MetricsStream: every signal of every step, in constant memory) and the kept
+rows are copied into the recording, so that `record_every` thins the file and never a metric,
+and memory is the recording plus a constant.
 """
 
 from __future__ import annotations
