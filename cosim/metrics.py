@@ -322,8 +322,8 @@ def table_ii_checks(metrics: dict[str, float], limits: dict[str, float],
                      "pass": bool(metrics[key] <= limits[key])}
         if not applies(key, scenario):
             check["pass"] = None
-            check["note"] = (f"does not apply to the {scenario} scenario, which has no end "
-                             "to settle after")
+            check["note"] = (f"does not apply to the {scenario} scenario: it has no "
+                             "disturbance that ends, to settle after")
         elif (key == "settling_time_s" and not np.isnan(metrics[key])
               and not settled(metrics)):  # its time is only where the run stopped
             check["pass"] = False
