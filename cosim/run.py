@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import os
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -130,13 +131,14 @@ def _checked_design(name: str, model: LinearModel, step_s: float,
 
 
 def open_plant(
-    plant: str | Path | None = None, interface: str = DEFAULTS["interface"],
+    plant: str | os.PathLike | None = None, interface: str = DEFAULTS["interface"],
     rtol: float = DEFAULTS["rtol"],
     plant_interface: PlantInterface | None = None, instance_name: str = "plant",
     isolate: bool = False, timeout_s: float | None = None, event_tol_s: float = EVENT_TOL_S,
     integrator: str = DEFAULTS["integrator"],
 ) -> FmuPlant:
-    """The plant FMU (default: the project's own, FMI 2), ready for `run_on`.
+    """The plant FMU (default: the project's own, FMI 2), ready for `run_on`. plant: its path,
+    or its archive as already checked (cosim.plant.archive's FmuArchive: not read again).
 
     isolate: run the FMU in a child process (cosim.plant.isolated), so that a crash or hang in it
     becomes PlantCrashed / PlantTimeout (after timeout_s per call) instead of killing the master.
@@ -273,6 +275,14 @@ def mapped_plant(plant_map: str | Path, plant: str | Path | None = None,
     problem check-plant reports (cosim.plant.preflight) is a PlantError here, before any run.
     isolate: run the preflight's experiments in a child process (default: the map's isolate),
     as the run will run the FMU, so that a crash in them cannot take the master down."""
+    pm, kind, checked = _prepared_map(plant_map, plant, interface, isolate)
+    return pm, kind, checked.model
+
+
+def _prepared_map(plant_map: str | Path, plant: str | Path | None, interface: str | None,
+                  isolate: bool | None):
+    """`mapped_plant`, with the whole Preflight: its `archive` is the FMU as checked, which
+    `run` opens without reading or parsing the file again."""
     import warnings
 
     from cosim.errors import PlantError
@@ -285,7 +295,7 @@ def mapped_plant(plant_map: str | Path, plant: str | Path | None = None,
         warnings.warn_explicit(warning, PlantMapWarning, str(pm.path), line)
     if checked.problems:
         raise PlantError("; ".join(checked.problems))
-    return replace(pm, notes=tuple(checked.notes)), kind, checked.model
+    return replace(pm, notes=tuple(checked.notes)), kind, checked
 
 
 def run(
@@ -328,9 +338,10 @@ def run(
         "plant", "interface", "rtol", "plant_map", "isolate", "timeout_s"))
     options = {k: o[k] for k in options}
     if plant_map is not None:
-        pm, kind, model = mapped_plant(plant_map, plant, interface, isolate)
-        options = {"model": model, "design_parameters": pm.design_parameters(), **options}
-        opened = open_plant(pm.fmu, kind, rtol, plant_interface=pm.plant,
+        pm, kind, checked = _prepared_map(plant_map, plant, interface, isolate)
+        options = {"model": checked.model, "design_parameters": pm.design_parameters(),
+                   **options}
+        opened = open_plant(checked.archive, kind, rtol, plant_interface=pm.plant,
                             isolate=pm.isolate if isolate is None else isolate,
                             timeout_s=timeout_s if timeout_s is not None else pm.timeout_s,
                             event_tol_s=event_tol_s, integrator=integrator)

@@ -27,7 +27,7 @@ from fmpy.fmi2 import (
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 
 from cosim.errors import PlantError
-from cosim.plant.archive import safe_extract
+from cosim.plant.archive import FmuArchive, safe_extract
 from cosim.plant.check import inspect_plant
 from cosim.plant.cosimulation import cs_step_values
 from cosim.plant.fmi_calls import WARNING, RawCalls
@@ -70,7 +70,7 @@ class FmuPlant:
 
     def __init__(
         self,
-        fmu_path: str | os.PathLike,
+        fmu_path: str | os.PathLike | FmuArchive,
         interface: PlantInterface,
         kind: str = "cs",
         rtol: float = 1e-10,
@@ -78,9 +78,10 @@ class FmuPlant:
         event_tol_s: float = EVENT_TOL_S,
         integrator: str = "dopri5",
     ) -> None:
-        """kind: "cs" or "me"; rtol, event_tol_s and integrator ("dopri5" or "cvode"): the
-        Model Exchange integration's (cosim.plant.model_exchange); a CS FMU integrates with
-        its own."""
+        """fmu_path: the FMU, or its archive as `open_archive` checked it (then it is not
+        read or parsed again, only extracted); kind: "cs" or "me"; rtol, event_tol_s and
+        integrator ("dopri5" or "cvode"): the Model Exchange integration's
+        (cosim.plant.model_exchange); a CS FMU integrates with its own."""
         self.path = Path(fmu_path)
         self.interface = interface
         self.kind = kind
@@ -90,9 +91,10 @@ class FmuPlant:
         self.log = FmuLog()
         if kind not in INTERFACES:
             raise PlantError(f"unknown interface {kind!r}: use one of {', '.join(INTERFACES)}")
-        report = inspect_plant(self.path, interface, kind)
+        report = inspect_plant(fmu_path, interface, kind)
         if report.problems:
             raise PlantError("; ".join(report.problems))
+        self.archive = report.archive
         md = report.model_description
         self.model_description = md
         self.fmi_version = md.fmiVersion
@@ -100,6 +102,7 @@ class FmuPlant:
         variables = {v.name: v for v in md.modelVariables}
         self._variables = variables
         roles = {r.role: r for r in report.roles}
+        self.roles = roles  # each role's variable and conversion to SI, as resolved
         self._in = Port([roles[name] for name in interface.inputs()])
         self._out = Port([roles[name] for name in interface.outputs()])
         self._par_vrs, self._par_values = parameter_refs(interface.parameters, variables,

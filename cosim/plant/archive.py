@@ -16,7 +16,14 @@ message naming the file, the problem and the fix:
 `open_archive` makes these checks once per open and keeps what they read (the entry names, the
 model description's bytes and its parsed root) in an `FmuArchive`, which the plant check
 (cosim.plant.check) and `safe_extract` take instead of reading the archive again; FMPy parses
-the very bytes checked here (`FmuArchive.fmpy_description`), from memory.
+the very bytes checked here (`FmuArchive.model_description`), from memory, once per archive.
+An `FmuArchive` is path-like (os.PathLike), so it goes wherever an FMU's path goes: a mapped
+run checks its FMU once and hands the archive to the linearisation, the experiments, the
+plant (FmuPlant, or IsolatedPlant, whose child receives it) and the run.
+
+Because an archive may be extracted a while after it was checked, `safe_extract` refuses a file
+that changed since (its size, modification time or inode) and a shared library whose bytes are
+not those checked, rather than load what nobody checked.
 
 The model description is parsed with defusedxml, which refuses any DTD, entity declaration or
 external reference whatever the document's encoding (looking for the bytes `<!DOCTYPE` misses a
@@ -30,6 +37,7 @@ links as plain files, so nothing escapes there either; but neither limits the si
 
 from __future__ import annotations
 
+import errno
 import io
 import os
 import shutil
@@ -37,6 +45,7 @@ import stat
 import tempfile
 import zipfile
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path, PurePosixPath
 from xml.etree import ElementTree as ET
 
@@ -67,6 +76,10 @@ class FmuArchive:
     binary_heads: dict[str, tuple[bytes, int]]  # binaries/...: first bytes, size
     description_xml: bytes  # modelDescription.xml as it is in the archive
     root: ET.Element  # ... parsed without DTDs or entities
+    identity: tuple[int, ...]  # the file's (device, inode, size, mtime) when checked
+
+    def __fspath__(self) -> str:
+        return str(self.path)
 
     @property
     def name(self) -> str:
@@ -81,8 +94,10 @@ class FmuArchive:
         """The interfaces ("cs", "me") the model description declares."""
         return [k for k, (tag, _) in _INTERFACE_TAGS.items() if self.root.find(tag) is not None]
 
-    def fmpy_description(self):
-        """FMPy's ModelDescription of the checked bytes (parsed from memory, not the file)."""
+    @cached_property
+    def model_description(self):
+        """FMPy's ModelDescription of the checked bytes (parsed from memory, not the file,
+        on first use; kept with the archive, and pickled with it to an isolated plant)."""
         from fmpy import read_model_description
 
         buffer = io.BytesIO()
@@ -92,9 +107,17 @@ class FmuArchive:
         return read_model_description(buffer)
 
 
-def open_archive(path: str | os.PathLike) -> FmuArchive:
+def _identity(path: Path) -> tuple[int, ...]:
+    st = path.stat()
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+def open_archive(path: str | os.PathLike | FmuArchive) -> FmuArchive:
     """Raise PlantError unless `path` is a ZIP archive that is safe to read and extract, with a
-    well-formed model description that declares no DTD or entity."""
+    well-formed model description that declares no DTD or entity. An archive already opened
+    is returned as it is."""
+    if isinstance(path, FmuArchive):
+        return path
     path = Path(path)
     name = path.name
     if path.is_dir():
@@ -103,6 +126,7 @@ def open_archive(path: str | os.PathLike) -> FmuArchive:
     if not path.is_file():
         raise PlantError(f"plant FMU {path} does not exist or is not a file: check the path")
     try:
+        identity = _identity(path)
         with zipfile.ZipFile(path) as zf:
             infos = zf.infolist()
             _check_entries(infos, name)
@@ -115,7 +139,7 @@ def open_archive(path: str | os.PathLike) -> FmuArchive:
         raise PlantError(f"{name} cannot be read as a ZIP archive ({e}): download or build it "
                          "again") from None
     return FmuArchive(path, frozenset(i.filename for i in infos), heads, description,
-                      _parse_description(description, name))
+                      _parse_description(description, name), identity)
 
 
 def check_fmu_archive(path: str | os.PathLike | FmuArchive, kind: str = "cs") -> FmuArchive:
@@ -128,18 +152,25 @@ def check_fmu_archive(path: str | os.PathLike | FmuArchive, kind: str = "cs") ->
     return archive
 
 
-def check_archive_safety(path: str | os.PathLike) -> tuple[ET.Element, set[str]]:
-    """`open_archive`'s model description root and entry names."""
-    archive = open_archive(path)
-    return archive.root, set(archive.entries)
-
-
 def safe_extract(path: str | os.PathLike | FmuArchive, kind: str = "cs") -> Path:
     """Check the archive (unless given one `check_fmu_archive` passed), extract it into a fresh
     temporary folder and return that folder."""
     archive = path if isinstance(path, FmuArchive) else check_fmu_archive(path, kind)
-    root = Path(tempfile.mkdtemp(prefix="maglev-fmu-"))
+    name = archive.name
+    changed = (f"{name} changed since it was checked (it was rewritten or replaced while "
+               "in use): run again once it is complete")
+    try:
+        if _identity(archive.path) != archive.identity:
+            raise PlantError(changed)
+    except OSError as e:
+        raise PlantError(f"{name} can no longer be read ({e.strerror or e}): {changed}"
+                         ) from None
+    try:
+        root = Path(tempfile.mkdtemp(prefix="maglev-fmu-"))
+    except OSError as e:
+        raise PlantError(_write_problem(name, Path(tempfile.gettempdir()), e)) from None
     written = 0
+    target = root
     try:
         with zipfile.ZipFile(archive.path) as zf:
             for info in zf.infolist():
@@ -151,16 +182,40 @@ def safe_extract(path: str | os.PathLike | FmuArchive, kind: str = "cs") -> Path
                 if info.filename == _DESCRIPTION:  # the bytes checked and parsed, as they were
                     target.write_bytes(archive.description_xml)
                     continue
+                checked = archive.binary_heads.get(info.filename)
+                head, size = b"", 0
                 with zf.open(info) as src, open(target, "xb") as dst:
                     while chunk := src.read(_CHUNK):
                         written += len(chunk)
+                        size += len(chunk)
                         if written > MAX_UNPACKED_BYTES:
-                            raise PlantError(_too_big(archive.name))
+                            raise PlantError(_too_big(name))
+                        if len(head) < HEAD_BYTES:
+                            head += chunk[:HEAD_BYTES - len(head)]
                         dst.write(chunk)
-    except BaseException:
+                if checked is not None and (head, size) != checked:
+                    raise PlantError(changed)
+    except BaseException as e:
         shutil.rmtree(root, ignore_errors=True)
+        if isinstance(e, zipfile.BadZipFile | EOFError):
+            raise PlantError(f"{changed} ({e})") from None
+        if isinstance(e, OSError):
+            raise PlantError(_write_problem(name, target, e)) from None
         raise
     return root
+
+
+def _write_problem(name: str, target: Path, error: OSError) -> str:
+    """A failure to write the extracted FMU, with the limit met and the way round it."""
+    where = f"extracting {name} into {target.parent}"
+    if error.errno == errno.EFBIG:  # the process's file size limit (ulimit -f): SIGXFSZ ignored
+        return (f"{where}: {target.name} is larger than this process may write (its file "
+                "size limit, `ulimit -f`): raise the limit (`ulimit -f unlimited`)")
+    if error.errno in (errno.ENOSPC, errno.EDQUOT):
+        return (f"{where}: no space left on the device (or the quota is used up): free some, "
+                "or point TMPDIR at a folder with room")
+    return (f"{where}: {error.strerror or error}: make the temporary folder writable, or point "
+            "TMPDIR at one that is")
 
 
 # -- the checks ---------------------------------------------------------------------------

@@ -3,7 +3,9 @@
 `inspect_plant` collects every problem (for `maglev-cosim check-plant`); `FmuPlant` uses the
 same code and refuses a plant with any problem, so a run and a check never disagree. It reads
 the archive once (cosim.plant.archive's `open_archive`): the report keeps the checked archive
-and FMPy's model description of it, which `FmuPlant` goes on with.
+and FMPy's model description of it, which `FmuPlant` goes on with. Given an archive already
+checked (an `FmuArchive`, as a mapped run passes along), it reads nothing: the roles are
+resolved against the model description parsed when the archive was opened.
 """
 
 from __future__ import annotations
@@ -59,10 +61,11 @@ def declared_unit(variable) -> str | None:
     return unit or None
 
 
-def inspect_plant(fmu: str | Path, interface: PlantInterface, kind: str) -> PlantReport:
-    """Every problem with using `fmu` through `interface` by `kind` ("cs" or "me")."""
-    fmu = Path(fmu)
-    report = PlantReport(fmu=fmu)
+def inspect_plant(fmu: str | Path | FmuArchive, interface: PlantInterface, kind: str
+                  ) -> PlantReport:
+    """Every problem with using `fmu` (a path, or an archive `open_archive` checked) through
+    `interface` by `kind` ("cs" or "me")."""
+    report = PlantReport(fmu=Path(fmu))
     try:
         archive = open_archive(fmu)  # before FMPy parses or extracts anything from it
     except PlantError as e:
@@ -77,9 +80,9 @@ def inspect_plant(fmu: str | Path, interface: PlantInterface, kind: str) -> Plan
         if not archive.fmi_version.startswith(("2.", "3.")):
             return report  # FMPy cannot read the rest
     try:
-        md = archive.fmpy_description()
+        md = archive.model_description
     except Exception as e:  # FMPy raises bare Exceptions for XML its schema refuses
-        report.problems.append(f"cannot read {fmu.name} as an FMU: {e}")
+        report.problems.append(f"cannot read {archive.name} as an FMU: {e}")
         return report
     report.model_description = md
     variables = {v.name: v for v in md.modelVariables}
@@ -91,21 +94,21 @@ def inspect_plant(fmu: str | Path, interface: PlantInterface, kind: str) -> Plan
     for role in INPUT_ROLES + OUTPUT_ROLES:
         if role not in signals:
             continue
-        report.roles.append(_resolve(role, signals[role], variables, units, fmu.name, fix))
+        report.roles.append(_resolve(role, signals[role], variables, units, archive.name, fix))
     if own and all(r.value_reference is None for r in report.roles):
         # none of the plant's names: one cause, said once (not a line per role and parameter)
         names = ", ".join(r.variable for r in report.roles)
-        report.problems.append(f"{fmu.name} has none of the project plant's variables "
+        report.problems.append(f"{archive.name} has none of the project plant's variables "
                                f"({names}): {MAP_HINT}")
         return report
     report.problems += [r.problem for r in report.roles if r.problem]
     for name in interface.parameters:
         v = variables.get(name)
         if v is None:
-            report.problems.append(f"{fmu.name} has no parameter {name!r}: " + (
+            report.problems.append(f"{archive.name} has no parameter {name!r}: " + (
                 MAP_HINT if own else "check the [parameters] of the plant map"))
         elif v.causality not in ("parameter", "input"):
-            report.problems.append(f"{fmu.name}: {name!r} is a {v.causality} variable, not a "
+            report.problems.append(f"{archive.name}: {name!r} is a {v.causality} variable, not a "
                                    "parameter, and cannot be given a start value")
     return report
 

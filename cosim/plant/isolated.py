@@ -43,6 +43,7 @@ import cosim
 from cosim import errors
 from cosim.errors import CosimError, PlantCrashed, PlantTimeout
 from cosim.plant.adapter import INTERFACES, FmuLog
+from cosim.plant.archive import FmuArchive
 from cosim.plant.channel import Channel, PeerGone, create_memory
 from cosim.plant.model_exchange import EVENT_TOL_S
 from cosim.plant.roles import PlantInterface
@@ -65,7 +66,7 @@ class IsolatedPlant:
 
     def __init__(
         self,
-        fmu_path: str | os.PathLike,
+        fmu_path: str | os.PathLike | FmuArchive,
         interface: PlantInterface,
         kind: str = "cs",
         rtol: float = 1e-10,
@@ -98,7 +99,9 @@ class IsolatedPlant:
                                f"({sys.executable} -m {SERVER_MODULE}): {e}") from None
         self._finalizer = weakref.finalize(self, _stop, self._process, self._channel,
                                            self._folder)
-        settings = dict(fmu_path=str(self.path), interface=interface, kind=kind,
+        # an archive already checked goes as it is: the child neither reads nor parses it again
+        fmu = fmu_path if isinstance(fmu_path, FmuArchive) else str(self.path)
+        settings = dict(fmu_path=fmu, interface=interface, kind=kind,
                         rtol=rtol, instance_name=instance_name, event_tol_s=event_tol_s,
                         integrator=integrator)
         try:

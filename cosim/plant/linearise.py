@@ -21,8 +21,7 @@ from fmpy.fmi1 import FMICallException
 from controllers import LinearModel
 from cosim.errors import PlantError
 from cosim.plant.adapter import FmuPlant
-from cosim.plant.archive import check_archive_safety
-from cosim.plant.check import inspect_plant
+from cosim.plant.archive import FmuArchive
 from cosim.plant.roles import OUTPUT_ROLES, PlantInterface
 
 REL_STEP = 1e-6  # central differences: truncation (h/x)² ≈ 1e-12, rounding ε/h ≈ 1e-10
@@ -37,19 +36,21 @@ def ptr(a: np.ndarray):
     return a.ctypes.data_as(POINTER(c_double))
 
 
-def provides_directional_derivatives(path: str | Path, md) -> bool:
-    """Whether the Model Exchange interface of the FMU at `path` declares directional
+def provides_directional_derivatives(archive: FmuArchive, md) -> bool:
+    """Whether the Model Exchange interface of the FMU `archive` declares directional
     derivatives (FMI 2 providesDirectionalDerivative, FMI 3 providesDirectionalDerivatives)."""
     if md.fmiVersion.startswith("2."):
         return bool(md.modelExchange.providesDirectionalDerivative)
-    # FMPy 0.3 reads FMI 3's attribute, plural, into no field: read the XML itself
-    me = check_archive_safety(path)[0].find("ModelExchange")
+    # FMPy 0.3 reads FMI 3's attribute, plural, into no field: read the XML itself, as parsed
+    # when the archive was checked
+    me = archive.root.find("ModelExchange")
     return me is not None and me.get("providesDirectionalDerivatives") in ("true", "1")
 
 
-def linearise_fmu(path: str | Path, interface: PlantInterface, mass_kg: float | None = None
-                  ) -> LinearModel:
-    """A, Bu, Bd, C of the plant at its start state, which must be the operating point."""
+def linearise_fmu(path: str | Path | FmuArchive, interface: PlantInterface,
+                  mass_kg: float | None = None) -> LinearModel:
+    """A, Bu, Bd, C of the plant at its start state, which must be the operating point.
+    path: the FMU, or its archive as already checked (not read again)."""
     op = interface.operating_point
     with FmuPlant(path, interface, kind="me", instance_name="linearise") as plant:
         md = plant.model_description
@@ -84,9 +85,9 @@ def linearise_fmu(path: str | Path, interface: PlantInterface, mass_kg: float | 
                 "[operating_point] so that it does, or give [linear_model] matrices")
         A_f, B_f, C_y = _central_differences(evaluate, x0, u0, nominal, op.voltage_V)
         method = "central differences"
-        if provides_directional_derivatives(plant.path, md):
+        if provides_directional_derivatives(plant.archive, md):
             evaluate(x0, u0)  # the directional derivatives are taken at the operating point
-            exact = _directional_derivatives(plant, interface)
+            exact = _directional_derivatives(plant)
             _check_agreement(plant.path.name, exact, (A_f, B_f, C_y))
             A_f, B_f, C_y = exact
             method = "directional derivatives"
@@ -125,12 +126,11 @@ def _central_differences(evaluate, x0: np.ndarray, u0: np.ndarray, nominal: np.n
     return A_f, B_f, C_y
 
 
-def _directional_derivatives(plant: FmuPlant, interface: PlantInterface
-                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _directional_derivatives(plant: FmuPlant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The same three matrices from the FMU's directional derivatives, one seed per state and
     input; inputs and outputs converted to SI by their roles' scales (SI = scale·value + offset)."""
     md = plant.model_description
-    roles = {r.role: r for r in inspect_plant(plant.path, interface, "me").roles}
+    roles = plant.roles
     outputs = [roles[name] for name in OUTPUT_ROLES]
     inputs = [roles["voltage"], roles["rail_velocity"]]
     derivatives = [d.variable.valueReference for d in md.derivatives]

@@ -27,9 +27,13 @@ import struct
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from cosim.errors import CosimError
 from cosim.plant.roles import PlantInterface
+
+if TYPE_CHECKING:  # archive.py imports this module
+    from cosim.plant.archive import FmuArchive
 
 # e_machine values (elf(5), the System V ABI registry) of the machines FMUs are built for
 _MACHINES = {3: "x86 (32-bit)", 8: "MIPS", 20: "PowerPC", 21: "PowerPC 64", 22: "IBM S/390",
@@ -175,7 +179,7 @@ class LoadCheck:
     log: list[str] = field(default_factory=list)
 
 
-def load_in_child(fmu: str | os.PathLike, interface: PlantInterface, kind: str,
+def load_in_child(fmu: str | os.PathLike | FmuArchive, interface: PlantInterface, kind: str,
                   instance_name: str = "plant", timeout_s: float | None = None) -> LoadCheck:
     """Open the plant as a run would (FmuPlant: extract, load the library, instantiate) in a
     child process, then close it; a crash, hang or refusal there is the problem reported."""

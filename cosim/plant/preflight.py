@@ -4,6 +4,10 @@ One code path for both, so that check-plant reports every problem a run would me
 resolved against the model description (each problem with the map's line), the linear model the
 design would use (linearised, identified, the paper's or the map's matrices) and the behavioural
 check of the map against that model (cosim.plant.behaviour).
+
+The FMU is inspected once (cosim.plant.check): its checked archive, with the model description
+parsed when it was opened, goes to the linearisation, the experiments and, through
+`Preflight.archive`, to the run's plant, none of which reads or parses the file again.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from dataclasses import dataclass, field
 
 from controllers import LinearModel, paper_model
 from cosim.errors import PlantError
+from cosim.plant.archive import FmuArchive
 from cosim.plant.check import PlantReport, inspect_plant
 from cosim.plant.map import PlantMap
 from fmu.parameters import PAPER
@@ -29,6 +34,7 @@ class Preflight:
     notes: list[str] = field(default_factory=list)  # what the run does, said in check-plant
     # said by the run too, as a PlantMapWarning at the map's line: (message, line number)
     warnings: list[tuple[str, int]] = field(default_factory=list)
+    archive: FmuArchive | None = None  # the FMU as checked, for the run to open
 
 
 def located_problems(pm: PlantMap, report: PlantReport, kind: str) -> list[str]:
@@ -75,10 +81,11 @@ def preflight(pm: PlantMap, kind: str, report: PlantReport | None = None,
     problems = located_problems(pm, report, kind) + _shared_variables(pm)
     if problems:
         return Preflight(None, problems)
-    result = Preflight(None)
+    fmu = report.archive  # checked: what follows opens it without reading it again
+    result = Preflight(None, archive=fmu)
     design = pm.design_parameters()
     try:
-        result.model = _linear_model(pm, kind, report.interfaces, result, isolate)
+        result.model = _linear_model(pm, fmu, kind, report.interfaces, result, isolate)
     except PlantError as e:
         result.problems.append(str(e))
         return result
@@ -93,7 +100,7 @@ def preflight(pm: PlantMap, kind: str, report: PlantReport | None = None,
     roles = {r.role: r for r in report.roles}
     try:
         problem = check_behaviour(
-            pm.fmu, pm.plant, kind, result.model, roles,
+            fmu, pm.plant, kind, result.model, roles,
             lambda role: pm.line("inputs" if role in pm.plant.inputs() else "outputs", role),
             design.Ms, isolate=isolate)
     except PlantError as e:  # the FMU failed at the map's operating point
@@ -122,10 +129,10 @@ def _warn(result: Preflight, pm: PlantMap, at: tuple[str, str], message: str) ->
     result.notes.append(f"warning: {where}: {message}")
 
 
-def _linear_model(pm: PlantMap, kind: str, interfaces: list[str], result: Preflight,
-                  isolate: bool) -> LinearModel | None:
+def _linear_model(pm: PlantMap, archive: FmuArchive, kind: str, interfaces: list[str],
+                  result: Preflight, isolate: bool) -> LinearModel | None:
     source = pm.linear_model
-    fmu = pm.fmu.name
+    fmu = archive.name
     if source == "auto":
         source = ("matrices" if pm.matrices is not None else "fmu" if "me" in interfaces
                   else "identify")
@@ -148,11 +155,11 @@ def _linear_model(pm: PlantMap, kind: str, interfaces: list[str], result: Prefli
     elif source == "fmu":
         from cosim.plant.linearise import linearise_fmu
 
-        model = linearise_fmu(pm.fmu, pm.plant, mass_kg=mass)
+        model = linearise_fmu(archive, pm.plant, mass_kg=mass)
     elif source == "identify":
         from cosim.plant.identify import identify
 
-        model = identify(pm.fmu, pm.plant, kind, design.Ms, isolate=isolate)
+        model = identify(archive, pm.plant, kind, design.Ms, isolate=isolate)
     else:
         unknown = pm.unknown_to_design()
         if unknown:

@@ -73,7 +73,7 @@ def check_plant_command(target: Path, interface: str | None) -> int:
         report.problems = located_problems(pm, report, kind)
     load, notes = None, []
     if report.ok:  # a run would open it: do so, where a crash cannot take the checker down
-        load = load_in_child(fmu, plant, kind, timeout_s=timeout_s)
+        load = load_in_child(report.archive, plant, kind, timeout_s=timeout_s)
         if load.problem:
             report.problems.append(load.problem)
     if pm is not None and report.ok:  # what a run meets next: its linear model, the behaviour

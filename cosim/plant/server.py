@@ -7,7 +7,8 @@ asked and answers requests over the shared memory channel (cosim.plant.channel) 
 closed or the master's end of the channel closes.
 
 Requests: one opcode byte, then the payload; the first (load) carries the plant's settings,
-pickled by the master (the child trusts its parent; nothing goes the other way as a pickle).
+pickled by the master (the child trusts its parent; nothing goes the other way as a pickle),
+with the FMU as the master checked it where it did (an FmuArchive: not read or parsed here).
 Replies: b"K" and the payload, or b"E" and a JSON error. The FMU's log goes to the LOG file,
 flushed per line, so that the last messages survive a crash; whatever the FMU prints goes to
 the process's stderr (a file the master quotes if the process dies).
