@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import os
+import select
+import signal
 import sys
 from dataclasses import MISSING
 from pathlib import Path
@@ -317,7 +320,25 @@ def _build_fmu(args: argparse.Namespace) -> int:
     return 0
 
 
+# The exit status of a command whose reader went away (`maglev-cosim run | head -1`): that of a
+# process killed by SIGPIPE, as a C tool would report it (128 + 13). Not 0: the command did not
+# get to say its outcome (a failed run prints its failure after the metrics), so success would
+# be a claim nobody saw made; with `set -o pipefail` it fails the pipeline, as `yes | head -1`.
+# Anything the command wrote to files is complete by then: they are written before it prints.
+CLOSED_OUTPUT_STATUS = 128 + signal.SIGPIPE
+
+
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return _command(argv)
+    except BrokenPipeError:  # also from printing an error, or argparse's help
+        if not _output_closed():  # some other pipe (a child's): a bug to show, not to hide
+            raise
+        _silence_output()
+        return CLOSED_OUTPUT_STATUS
+
+
+def _command(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     commands = {"run": _run, "reproduce": _reproduce, "check-plant": _check_plant,
                 "regress": regress_cli.command, "sweep": sweep_cli.command,
@@ -330,6 +351,30 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"maglev-cosim {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def _output_closed() -> bool:
+    """Whether stdout or stderr is a pipe whose reader has gone (poll reports an error on the
+    writing end then, see pipe(7))."""
+    poll = select.poll()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            poll.register(stream.fileno(), select.POLLOUT)
+        except (AttributeError, ValueError, OSError):  # replaced or closed streams
+            continue
+    return any(events & select.POLLERR for _, events in poll.poll(0))
+
+
+def _silence_output() -> None:
+    """Point stdout and stderr at /dev/null (Python's documented recipe for SIGPIPE), so that
+    flushing what is still buffered at exit raises nothing more."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            os.dup2(devnull, stream.fileno())
+        except (AttributeError, ValueError, OSError):
+            continue
+    os.close(devnull)
 
 
 if __name__ == "__main__":

@@ -92,6 +92,13 @@ class RunFolder:
 
     figures_ahead: once claimed, start the process that will draw the run's figures
     (cosim.figure_process), so that it imports matplotlib while the run simulates.
+
+    A run that never started writing (its plant would not open, say) leaves no trace: the
+    folders the claim created are removed again, its lock file with them; a folder that was
+    there before stays, as it was. The lock file is removed while still locked, so another
+    run that opened it meanwhile finds, once it holds the lock, that it is no longer the
+    folder's lock file, and says the folder is in use rather than writing into a folder about
+    to go.
     """
 
     def __init__(self, path: str | os.PathLike, figures_ahead: bool = False) -> None:
@@ -99,6 +106,8 @@ class RunFolder:
         self._lock: int | None = None
         self._figures_ahead = figures_ahead
         self.figures = None  # the FigureProcess, while claimed with figures_ahead
+        self._created: list[Path] = []  # the folders the claim made, deepest first
+        self._staged = False  # whether the run began writing its files
 
     def __enter__(self) -> RunFolder:
         self.claim()
@@ -114,28 +123,36 @@ class RunFolder:
         if self.path.exists() and not self.path.is_dir():
             raise ConfigError(f"output folder {self.path} exists and is not a folder: "
                               "choose another output folder")
+        missing = [p for p in (self.path, *self.path.parents) if not p.exists()]
         try:
             self.path.mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise ConfigError(f"cannot write to output folder {self.path}: "
                               f"{e.strerror or e}") from e
+        self._created = missing
         try:
             fd = os.open(self.path / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
         except OSError as e:
+            self._remove_created()
             raise ConfigError(f"cannot write to output folder {self.path} (its lock file "
                               f"{LOCK_NAME}: {e.strerror or e})") from e
+        in_use = (f"output folder {self.path} is in use by another run{{}}: wait for it to "
+                  "finish or choose another output folder")
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as e:
             holder = _lock_holder(fd)
             os.close(fd)
+            self._remove_created()
             if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
-                raise ConfigError(
-                    f"output folder {self.path} is in use by another run"
-                    f"{f' (pid {holder})' if holder else ''}: wait for it to finish or choose "
-                    "another output folder") from None
+                raise ConfigError(in_use.format(f" (pid {holder})" if holder else "")
+                                  ) from None
             raise ConfigError(f"cannot lock output folder {self.path} ({e.strerror or e}): "
                               "choose a folder on a local disk") from e
+        if not _is_file_at(fd, self.path / LOCK_NAME):  # removed by a run that gave up
+            os.close(fd)
+            self._remove_created()
+            raise ConfigError(in_use.format(""))
         self._lock = fd
         try:
             os.ftruncate(fd, 0)
@@ -160,12 +177,25 @@ class RunFolder:
             self.figures.close()
             self.figures = None
         if self._lock is not None:
+            if self._created and not self._staged:  # nothing of the run's: leave no trace
+                (self.path / LOCK_NAME).unlink(missing_ok=True)  # still locked: see above
+                self._remove_created()
             os.close(self._lock)  # closing the last descriptor releases the flock
             self._lock = None
+
+    def _remove_created(self) -> None:
+        """The folders the claim made, deepest first, as far as they are empty."""
+        for folder in self._created:
+            try:
+                folder.rmdir()
+            except OSError:  # something else is in it now: it stays, and its parents
+                break
+        self._created = []
 
     def stage(self, name: str, write: Callable[[Path], None]) -> Path:
         """write(tmp) to a fresh temporary beside `name`; returns it complete, or removes it
         and raises (OSError, KeyboardInterrupt)."""
+        self._staged = True
         tmp = self._temporary(name)
         try:
             write(tmp)
@@ -213,6 +243,15 @@ class RunFolder:
             for tmp in self.path.glob(f".{name}.*.tmp"):
                 if tmp.is_file() and not tmp.is_symlink():
                     tmp.unlink(missing_ok=True)
+
+
+def _is_file_at(fd: int, path: Path) -> bool:
+    """Whether the open file `fd` is the one at `path` now."""
+    try:
+        here, there = os.fstat(fd), os.stat(path)
+    except OSError:
+        return False
+    return (here.st_dev, here.st_ino) == (there.st_dev, there.st_ino)
 
 
 def _lock_holder(fd: int) -> int | None:

@@ -40,6 +40,7 @@ from __future__ import annotations
 import errno
 import io
 import os
+import resource
 import shutil
 import stat
 import tempfile
@@ -168,12 +169,13 @@ def safe_extract(path: str | os.PathLike | FmuArchive, kind: str = "cs") -> Path
     try:
         root = Path(tempfile.mkdtemp(prefix="maglev-fmu-"))
     except OSError as e:
-        raise PlantError(_write_problem(name, Path(tempfile.gettempdir()), e)) from None
+        raise PlantError(_write_problem(name, "", e)) from None
     written = 0
-    target = root
+    entry = ""
     try:
         with zipfile.ZipFile(archive.path) as zf:
             for info in zf.infolist():
+                entry = info.filename
                 target = root.joinpath(*PurePosixPath(info.filename).parts)
                 if info.is_dir():
                     target.mkdir(parents=True, exist_ok=True)
@@ -200,17 +202,20 @@ def safe_extract(path: str | os.PathLike | FmuArchive, kind: str = "cs") -> Path
         if isinstance(e, zipfile.BadZipFile | EOFError):
             raise PlantError(f"{changed} ({e})") from None
         if isinstance(e, OSError):
-            raise PlantError(_write_problem(name, target, e)) from None
+            raise PlantError(_write_problem(name, entry, e)) from None
         raise
     return root
 
 
-def _write_problem(name: str, target: Path, error: OSError) -> str:
-    """A failure to write the extracted FMU, with the limit met and the way round it."""
-    where = f"extracting {name} into {target.parent}"
-    if error.errno == errno.EFBIG:  # the process's file size limit (ulimit -f): SIGXFSZ ignored
-        return (f"{where}: {target.name} is larger than this process may write (its file "
-                "size limit, `ulimit -f`): raise the limit (`ulimit -f unlimited`)")
+def _write_problem(name: str, entry: str, error: OSError) -> str:
+    """A failure to write `entry` of the FMU `name` into the temporary folder (by then removed
+    again), with the limit met and the way round it."""
+    where = f"cannot extract {name}: writing {entry or 'its folder'} into {tempfile.gettempdir()}"
+    if error.errno == errno.EFBIG:  # the process's file size limit; Python ignores SIGXFSZ
+        limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+        shown = f"{limit} bytes" if limit != resource.RLIM_INFINITY else "a limit"
+        return (f"{where} exceeds this process's file size limit ({shown}, `ulimit -f`): "
+                "raise it (`ulimit -f unlimited`)")
     if error.errno in (errno.ENOSPC, errno.EDQUOT):
         return (f"{where}: no space left on the device (or the quota is used up): free some, "
                 "or point TMPDIR at a folder with room")
