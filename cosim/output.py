@@ -52,6 +52,7 @@ from cosim.errors import ConfigError, OutputError
 from cosim.plots import RUN_FIGURE_NAMES
 
 RUN_FILES = ("result.csv", "summary.json", *RUN_FIGURE_NAMES)
+_CLAIM_ATTEMPTS = 3  # a folder given up under a claim is made again; more is a fight
 LOCK_NAME = ".maglev-cosim.lock"
 INTERRUPTED = "not written: interrupted (Ctrl-C) while the files were being written"
 
@@ -97,8 +98,7 @@ class RunFolder:
     folders the claim created are removed again, its lock file with them; a folder that was
     there before stays, as it was. The lock file is removed while still locked, so another
     run that opened it meanwhile finds, once it holds the lock, that it is no longer the
-    folder's lock file, and says the folder is in use rather than writing into a folder about
-    to go.
+    folder's lock file, and claims the folder afresh rather than write into one about to go.
     """
 
     def __init__(self, path: str | os.PathLike, figures_ahead: bool = False) -> None:
@@ -123,36 +123,13 @@ class RunFolder:
         if self.path.exists() and not self.path.is_dir():
             raise ConfigError(f"output folder {self.path} exists and is not a folder: "
                               "choose another output folder")
-        missing = [p for p in (self.path, *self.path.parents) if not p.exists()]
-        try:
-            self.path.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise ConfigError(f"cannot write to output folder {self.path}: "
-                              f"{e.strerror or e}") from e
-        self._created = missing
-        try:
-            fd = os.open(self.path / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
-        except OSError as e:
-            self._remove_created()
-            raise ConfigError(f"cannot write to output folder {self.path} (its lock file "
-                              f"{LOCK_NAME}: {e.strerror or e})") from e
-        in_use = (f"output folder {self.path} is in use by another run{{}}: wait for it to "
-                  "finish or choose another output folder")
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as e:
-            holder = _lock_holder(fd)
-            os.close(fd)
-            self._remove_created()
-            if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
-                raise ConfigError(in_use.format(f" (pid {holder})" if holder else "")
-                                  ) from None
-            raise ConfigError(f"cannot lock output folder {self.path} ({e.strerror or e}): "
-                              "choose a folder on a local disk") from e
-        if not _is_file_at(fd, self.path / LOCK_NAME):  # removed by a run that gave up
-            os.close(fd)
-            self._remove_created()
-            raise ConfigError(in_use.format(""))
+        for _ in range(_CLAIM_ATTEMPTS):
+            fd = self._locked()
+            if fd is not None:
+                break
+        else:
+            raise ConfigError(f"output folder {self.path} is made and given up by other runs "
+                              "again and again: choose another output folder")
         self._lock = fd
         try:
             os.ftruncate(fd, 0)
@@ -171,6 +148,40 @@ class RunFolder:
             from cosim.figure_process import FigureProcess
 
             self.figures = FigureProcess()
+
+    def _locked(self) -> int | None:
+        """Make the folder and lock its lock file: the descriptor, or None if the file was
+        removed (by a run that gave the folder up) before the lock was ours, to try again."""
+        missing = [p for p in (self.path, *self.path.parents) if not p.exists()]
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise ConfigError(f"cannot write to output folder {self.path}: "
+                              f"{e.strerror or e}") from e
+        self._created = missing
+        try:
+            fd = os.open(self.path / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        except OSError as e:
+            self._remove_created()
+            raise ConfigError(f"cannot write to output folder {self.path} (its lock file "
+                              f"{LOCK_NAME}: {e.strerror or e})") from e
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as e:
+            holder = _lock_holder(fd)
+            os.close(fd)
+            self._remove_created()
+            if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+                raise ConfigError(
+                    f"output folder {self.path} is in use by another run"
+                    f"{f' (pid {holder})' if holder else ''}: wait for it to finish or choose "
+                    "another output folder") from None
+            raise ConfigError(f"cannot lock output folder {self.path} ({e.strerror or e}): "
+                              "choose a folder on a local disk") from e
+        if not _is_file_at(fd, self.path / LOCK_NAME):
+            os.close(fd)
+            return None
+        return fd
 
     def release(self) -> None:
         if self.figures is not None:
