@@ -29,7 +29,8 @@ The model description is parsed with defusedxml, which refuses any DTD, entity d
 external reference whatever the document's encoding (looking for the bytes `<!DOCTYPE` misses a
 UTF-16 file), before FMPy's lxml parser, which would expand entities, sees it.
 
-`safe_extract` extracts into a fresh temporary folder, counting the bytes actually written (a
+`safe_extract` extracts into a fresh temporary folder named by its process (`owned_folder`:
+the folders of processes that are gone are removed first), counting the bytes actually written (a
 header can lie about sizes). FMPy's own `extract` rejects backslashes,
 drives and leading slashes, and Python's zipfile drops `..` components and writes symbolic
 links as plain files, so nothing escapes there either; but neither limits the size.
@@ -167,7 +168,7 @@ def safe_extract(path: str | os.PathLike | FmuArchive, kind: str = "cs") -> Path
         raise PlantError(f"{name} can no longer be read ({e.strerror or e}): {changed}"
                          ) from None
     try:
-        root = Path(tempfile.mkdtemp(prefix="maglev-fmu-"))
+        root = owned_folder(EXTRACTION_PREFIX)
     except OSError as e:
         raise PlantError(_write_problem(name, "", e)) from None
     written = 0
@@ -205,6 +206,26 @@ def safe_extract(path: str | os.PathLike | FmuArchive, kind: str = "cs") -> Path
             raise PlantError(_write_problem(name, entry, e)) from None
         raise
     return root
+
+
+EXTRACTION_PREFIX = "maglev-fmu-"
+
+
+def owned_folder(prefix: str) -> Path:
+    """A fresh folder `<prefix><this pid>-<random>` in the temporary folder, after removing
+    those of `prefix` whose process is gone: one killed (kill -9, a crash in its FMU, a sweep
+    worker that died) had no chance to remove its own, and the next one to start does it."""
+    for folder in Path(tempfile.gettempdir()).glob(f"{prefix}*-*"):
+        try:
+            pid = int(folder.name[len(prefix):].split("-", 1)[0])
+            os.kill(pid, 0)
+        except ValueError:
+            continue  # not one of ours
+        except ProcessLookupError:
+            shutil.rmtree(folder, ignore_errors=True)
+        except OSError:
+            continue  # another user's process: alive
+    return Path(tempfile.mkdtemp(prefix=f"{prefix}{os.getpid()}-"))
 
 
 def _write_problem(name: str, entry: str, error: OSError) -> str:
@@ -346,4 +367,4 @@ def description_problem(archive: FmuArchive, kind: str) -> str | None:
 
 
 __all__ = ["MAX_RATIO", "MAX_UNPACKED_BYTES", "FmuArchive", "check_fmu_archive",
-           "description_problem", "open_archive", "safe_extract"]
+           "description_problem", "open_archive", "owned_folder", "safe_extract"]

@@ -12,7 +12,9 @@ on the channel cannot run code in the master.
 Each plant has a folder of its own in the temporary folder, the child's TMPDIR: the FMU is
 extracted there, the child appends the FMU's log messages to a file there (flushed per line,
 so the last ones survive a crash and are quoted in the error) and writes its stderr there
-(quoted if it dies). The folder is removed when the plant is closed, crashed or not.
+(quoted if it dies). The folder is removed when the plant is closed, crashed or not; that of
+a master killed outright (kill -9), whose child the kernel kills with it (PR_SET_PDEATHSIG), is
+removed by the next plant to start.
 
 | failure in the child                       | raised in the master                         |
 |--------------------------------------------|----------------------------------------------|
@@ -43,7 +45,7 @@ import cosim
 from cosim import errors
 from cosim.errors import CosimError, PlantCrashed, PlantTimeout
 from cosim.plant.adapter import INTERFACES, FmuLog
-from cosim.plant.archive import FmuArchive
+from cosim.plant.archive import FmuArchive, owned_folder
 from cosim.plant.channel import Channel, PeerGone, create_memory
 from cosim.plant.model_exchange import EVENT_TOL_S
 from cosim.plant.roles import PlantInterface
@@ -52,6 +54,7 @@ from cosim.plant.server import CLOSE, LOAD, OK, OUTPUTS, READY, RESET, START, ST
 DEFAULT_TIMEOUT_S = 10.0
 STARTUP_TIMEOUT_S = 120.0  # a fresh interpreter importing numpy and FMPy, on a busy machine
 SERVER_MODULE = "cosim.plant.server"
+FOLDER_PREFIX = "maglev-plant-"  # + the master's pid (cosim.plant.archive's owned_folder)
 _ERROR_TYPES = {cls.__name__: cls for cls in vars(errors).values()
                 if isinstance(cls, type) and issubclass(cls, CosimError)}
 _STDERR_CHARS = 2000  # of the child's stderr, quoted when it dies
@@ -87,7 +90,12 @@ class IsolatedPlant:
         self._prefix = "fmi"
         self._step_request = struct.Struct("<c5d")  # STEP, t, h, voltage, rail velocity, mass
         self._step_reply = struct.Struct(f"<c{len(interface.outputs())}d")
-        self._folder = Path(tempfile.mkdtemp(prefix="maglev-plant-"))
+        try:
+            self._folder = owned_folder(FOLDER_PREFIX)  # a killed master's are removed first
+        except OSError as e:
+            raise PlantCrashed(f"{self.path.name}: cannot make the plant process's folder in "
+                               f"{tempfile.gettempdir()} ({e.strerror or e}): make it "
+                               "writable, or point TMPDIR at one that is") from None
         self._log_path = self._folder / "fmu.log"
         self._stderr_path = self._folder / "stderr.txt"
         try:

@@ -79,3 +79,53 @@ def test_a_file_size_limit_while_extracting_the_fmu_is_one_line(tmp_path, tmp, f
     assert "binaries/linux64/MaglevSuspension.so" in stderr
     assert "file size limit (20480 bytes" in stderr
     assert list(tmp.iterdir()) == []  # the partly extracted FMU is removed
+
+
+def _children(pid: int) -> list[int]:
+    children = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        children += [int(c) for c in (task / "children").read_text().split()]
+    return children
+
+
+def _gone(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return True
+    return state == "Z"  # a zombie has ended; its parent (init here) reaps it
+
+
+def _wait_for(condition, what: str, limit_s: float = 60.0) -> None:
+    """Poll for a condition the test needs before it acts (not a measurement: the limit only
+    ends a test that would otherwise hang)."""
+    import time
+
+    end = time.monotonic() + limit_s
+    while not condition():
+        assert time.monotonic() < end, f"gave up waiting for {what}"
+        time.sleep(0.05)
+
+
+@pytest.mark.parametrize("isolate", [True, False])
+def test_kill_9_of_a_run_leaves_no_process_and_the_next_run_no_folder(tmp_path, tmp, fmus,
+                                                                      isolate):
+    flag = ["--isolate"] if isolate else []
+    p = cli("run", "--plant", str(fmus.fmi2), *flag, "--stop", "2000", "--no-plot",
+            "--out", str(tmp_path / "out"), tmp=tmp, stdout=subprocess.DEVNULL)
+    # stepping once the FMU is extracted (by the plant process, into its folder, if isolated)
+    extracted = "maglev-plant-*/maglev-fmu-*" if isolate else "maglev-fmu-*"
+    _wait_for(lambda: any(tmp.glob(f"{extracted}/modelDescription.xml")),
+              "the plant to load the FMU")
+    children = _children(p.pid)
+    assert bool(children) == isolate
+    p.kill()
+    p.wait()
+    p.stderr.close()
+    _wait_for(lambda: all(_gone(c) for c in children), "the plant process to end with its master")
+    assert any(tmp.iterdir())  # nothing could remove the folder of a process killed outright
+    q = cli("run", "--plant", str(fmus.fmi2), *flag, "--stop", "0.1", "--no-plot",
+            "--out", str(tmp_path / "again"), tmp=tmp, stdout=subprocess.DEVNULL)
+    _, stderr = q.communicate()
+    assert q.returncode == 0, stderr
+    assert list(tmp.iterdir()) == []  # the next run removed the killed one's
