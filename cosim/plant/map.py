@@ -128,7 +128,18 @@ def load_plant_map(path: str | Path, fmu: str | Path | None = None) -> PlantMap:
         raise PlantError(f"plant map {path} is a directory, not a plant map: give the .toml file")
     if not path.is_file():
         raise PlantError(f"plant map {path} does not exist: check the path")
-    text = path.read_text()
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise PlantError(f"plant map {path} cannot be read ({e.strerror or e}): check its "
+                         "permissions") from None
+    try:
+        text = raw.decode("utf-8")  # TOML is UTF-8, whatever the locale
+    except UnicodeDecodeError as e:
+        line = raw[:e.start].count(b"\n") + 1
+        raise PlantError(f"{path.name} is not valid TOML: byte {raw[e.start]:#04x} at line "
+                         f"{line} is not UTF-8 (a TOML file is UTF-8 text): save it as "
+                         "UTF-8") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -192,8 +203,9 @@ def load_plant_map(path: str | Path, fmu: str | Path | None = None) -> PlantMap:
                                   if k in paper_names})
     op = data.get("operating_point", {})
     for key, value in op.items():
-        if not isinstance(value, int | float) or isinstance(value, bool):
-            raise PlantError(f"{where('operating_point', key)}: {key} must be a number (SI)")
+        if not isinstance(value, int | float) or isinstance(value, bool) or not np.isfinite(value):
+            raise PlantError(f"{where('operating_point', key)}: {key} must be a finite number "
+                             "(SI)")
     operating_point = OperatingPoint(gap_m=float(op.get("gap", design.Go)),
                                      current_A=float(op.get("current", design.Io)),
                                      voltage_V=float(op.get("voltage", design.Vo)))
@@ -269,8 +281,9 @@ def _signal(spec, where: str, role: str) -> Signal:
     if not isinstance(spec.get("name"), str):
         raise PlantError(f"{where}: the {role} role needs name = \"<variable name>\"")
     for key in ("scale", "offset"):
-        if key in spec and (not isinstance(spec[key], int | float) or isinstance(spec[key], bool)):
-            raise PlantError(f"{where}: {key} of the {role} role must be a number")
+        if key in spec and (not isinstance(spec[key], int | float) or isinstance(spec[key], bool)
+                            or not np.isfinite(spec[key])):  # TOML has nan and inf
+            raise PlantError(f"{where}: {key} of the {role} role must be a finite number")
     if spec.get("scale", 1.0) == 0:
         raise PlantError(f"{where}: scale of the {role} role must not be zero")
     unit = spec.get("unit")
