@@ -46,7 +46,7 @@ from cosim import errors
 from cosim.errors import CosimError, PlantCrashed, PlantTimeout
 from cosim.plant.adapter import INTERFACES, FmuLog
 from cosim.plant.archive import FmuArchive, owned_folder
-from cosim.plant.channel import Channel, PeerGone, create_memory
+from cosim.plant.channel import CAPACITY, Channel, PeerGone, create_memory
 from cosim.plant.model_exchange import EVENT_TOL_S
 from cosim.plant.roles import PlantInterface
 from cosim.plant.server import CLOSE, LOAD, OK, OUTPUTS, READY, RESET, START, STEP
@@ -107,15 +107,18 @@ class IsolatedPlant:
                                f"({sys.executable} -m {SERVER_MODULE}): {e}") from None
         self._finalizer = weakref.finalize(self, _stop, self._process, self._channel,
                                            self._folder)
-        # an archive already checked goes as it is: the child neither reads nor parses it again
-        fmu = fmu_path if isinstance(fmu_path, FmuArchive) else str(self.path)
-        settings = dict(fmu_path=fmu, interface=interface, kind=kind,
+        settings = dict(fmu_path=str(self.path), interface=interface, kind=kind,
                         rtol=rtol, instance_name=instance_name, event_tol_s=event_tol_s,
                         integrator=integrator)
+        load = pickle.dumps(settings)
+        if isinstance(fmu_path, FmuArchive):
+            # an archive already checked goes as it is (the child neither reads nor parses it
+            # again) if it fits one message; a huge model description is read there afresh
+            with_archive = pickle.dumps(settings | {"fmu_path": fmu_path})
+            load = with_archive if len(with_archive) < CAPACITY else load
         try:
             self._wait_until_ready()
-            reply = self._call(LOAD, pickle.dumps(settings),
-                               "loading (extract, load the library, Instantiate)")
+            reply = self._call(LOAD, load, "loading (extract, load the library, Instantiate)")
         except BaseException:
             self._stopped = self._stopped or "failed to load"
             self._finalizer()  # end the child now, not whenever this object is collected

@@ -97,3 +97,30 @@ def test_an_fmu_rewritten_after_its_check_is_not_extracted(tmp_path, fmus):
     folder = safe_extract(open_archive(fmu))  # checked again: extracted
     assert (folder / "modelDescription.xml").is_file()
     shutil.rmtree(folder)
+
+
+def test_an_archive_too_big_for_one_message_still_opens_in_a_child(tmp_path, fmus):
+    # the checked archive travels to the plant process in one channel message; a model
+    # description larger than that is read there afresh instead of failing the load
+    import zipfile
+
+    import numpy as np
+
+    from cosim.plant.channel import CAPACITY
+    from cosim.plant.isolated import IsolatedPlant
+    from cosim.plant.roles import own_plant_interface
+    from fmu.parameters import PAPER
+
+    big = tmp_path / "big.fmu"
+    with zipfile.ZipFile(fmus.fmi2) as src, zipfile.ZipFile(big, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            data = src.read(info)
+            if info.filename == "modelDescription.xml":  # hex does not compress like a bomb
+                padding = f"<!-- {os.urandom(CAPACITY // 2 + 1).hex()} -->".encode()
+                data = data.replace(b"<ModelVariables>", padding + b"<ModelVariables>")
+            dst.writestr(info, data)
+    checked = open_archive(big)
+    assert len(checked.description_xml) > CAPACITY
+    with IsolatedPlant(checked, own_plant_interface(PAPER)) as plant:
+        y = plant.start(0.0, np.array([PAPER.Vo, 0.0, PAPER.Ms]))
+    assert abs(y[0] - PAPER.Go) < 1e-9
