@@ -46,6 +46,7 @@ import shutil
 import stat
 import tempfile
 import zipfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path, PurePosixPath
@@ -164,17 +165,19 @@ def safe_extract(path: str | os.PathLike | FmuArchive, kind: str = "cs") -> Path
     try:
         if _identity(archive.path) != archive.identity:
             raise PlantError(changed)
-    except OSError as e:
-        raise PlantError(f"{name} can no longer be read ({e.strerror or e}): {changed}"
-                         ) from None
+        zf = zipfile.ZipFile(archive.path)
+    except (OSError, zipfile.BadZipFile) as e:
+        raise PlantError(f"{name} can no longer be read since it was checked ({e}): it was "
+                         "removed or replaced while in use; run again once it is back") from None
     try:
         root = owned_folder(EXTRACTION_PREFIX)
     except OSError as e:
+        zf.close()
         raise PlantError(_write_problem(name, "", e)) from None
     written = 0
     entry = ""
     try:
-        with zipfile.ZipFile(archive.path) as zf:
+        with zf:
             for info in zf.infolist():
                 entry = info.filename
                 target = root.joinpath(*PurePosixPath(info.filename).parts)
@@ -187,8 +190,8 @@ def safe_extract(path: str | os.PathLike | FmuArchive, kind: str = "cs") -> Path
                     continue
                 checked = archive.binary_heads.get(info.filename)
                 head, size = b"", 0
-                with zf.open(info) as src, open(target, "xb") as dst:
-                    while chunk := src.read(_CHUNK):
+                with open(target, "xb") as dst:
+                    for chunk in _chunks(zf, info, changed):
                         written += len(chunk)
                         size += len(chunk)
                         if written > MAX_UNPACKED_BYTES:
@@ -200,12 +203,21 @@ def safe_extract(path: str | os.PathLike | FmuArchive, kind: str = "cs") -> Path
                     raise PlantError(changed)
     except BaseException as e:
         shutil.rmtree(root, ignore_errors=True)
-        if isinstance(e, zipfile.BadZipFile | EOFError):
-            raise PlantError(f"{changed} ({e})") from None
-        if isinstance(e, OSError):
+        if isinstance(e, OSError):  # reading is _chunks': a failure to write the copy
             raise PlantError(_write_problem(name, entry, e)) from None
         raise
     return root
+
+
+def _chunks(zf: zipfile.ZipFile, info: zipfile.ZipInfo, changed: str) -> Iterator[bytes]:
+    """The entry's bytes, decompressed; reading them failed only if the file changed since it
+    was read through whole (`changed` says so)."""
+    try:
+        with zf.open(info) as src:
+            while chunk := src.read(_CHUNK):
+                yield chunk
+    except (OSError, EOFError, zipfile.BadZipFile) as e:
+        raise PlantError(f"{changed} ({e})") from None
 
 
 EXTRACTION_PREFIX = "maglev-fmu-"

@@ -124,3 +124,19 @@ def test_an_archive_too_big_for_one_message_still_opens_in_a_child(tmp_path, fmu
     with IsolatedPlant(checked, own_plant_interface(PAPER)) as plant:
         y = plant.start(0.0, np.array([PAPER.Vo, 0.0, PAPER.Ms]))
     assert abs(y[0] - PAPER.Go) < 1e-9
+
+
+def test_an_fmu_removed_or_rewritten_in_place_after_its_check_is_not_extracted(tmp_path, fmus):
+    fmu = tmp_path / "plant.fmu"
+    shutil.copy(fmus.fmi2, fmu)
+    checked = open_archive(fmu)
+    before = fmu.stat()
+    with open(fmu, "r+b") as f:  # same inode, same size, and the old time put back
+        f.seek(before.st_size // 3)
+        f.write(b"\0" * 64)
+    os.utime(fmu, ns=(before.st_atime_ns, before.st_mtime_ns))
+    with pytest.raises(PlantError, match="changed since it was checked"):
+        safe_extract(checked)
+    fmu.unlink()
+    with pytest.raises(PlantError, match="can no longer be read since it was checked"):
+        safe_extract(checked)
