@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers import design_options
-from cosim.errors import ConfigError
+from cosim.errors import ConfigError, PlantError
 from cosim.master import MAX_STEPS
 from cosim.sweep.config import SweepConfig, parse_config
 
@@ -137,9 +137,13 @@ def plant_files(config: SweepConfig) -> tuple[Path, Path | None]:
         from fmu import ensure_fmus
 
         fmu = ensure_fmus().fmi2
-    if not fmu.is_file():
-        named = f" (named by {plant_map.name})" if plant_map and not config.run["plant"] else ""
-        raise ConfigError(f"FMU {fmu}{named} does not exist: check the path")
+    from cosim.plant.archive import open_archive
+
+    try:  # missing, a folder, not a ZIP, unsafe: every run would fail alike, so none starts
+        open_archive(fmu)
+    except PlantError as e:
+        named = f" ({plant_map.name} names it)" if plant_map and not config.run["plant"] else ""
+        raise PlantError(f"{e}{named}") from None
     return fmu, plant_map
 
 

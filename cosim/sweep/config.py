@@ -182,6 +182,9 @@ class _Parser:
         run = self.typed("run", self.section("run"), RUN_KEYS)
         if run["plant"] is not None:
             run["plant"] = str(self.base_dir / run["plant"])  # an absolute path stays as it is
+            if Path(run["plant"]).is_dir():
+                raise self.fail("run.plant", f"FMU {run['plant']} is a directory, not an FMU "
+                                "file: give the .fmu archive itself")
             if not Path(run["plant"]).is_file():
                 raise self.fail("run.plant", f"FMU {run['plant']} does not exist: check the path")
         if run["plant_map"] is not None:

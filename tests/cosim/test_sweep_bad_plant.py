@@ -1,0 +1,34 @@
+"""A sweep whose FMU every run would fail on (truncated, a folder) is refused before any run, in
+one line, through the command line as a subprocess (where a traceback would be printed)."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.parametrize("plant, said", [
+    ("truncated", "is not a readable FMU"),
+    ("folder", "is a directory, not an FMU file"),
+])
+def test_a_sweep_of_an_fmu_no_run_can_open_starts_no_run(tmp_path, fmus, plant, said):
+    if plant == "truncated":
+        fmu = tmp_path / "plant.fmu"
+        fmu.write_bytes(Path(fmus.fmi2).read_bytes()[:1000])
+    else:
+        fmu = tmp_path / "plant_folder.fmu"
+        fmu.mkdir()
+    config = tmp_path / "sweep.toml"
+    config.write_text(f'[run]\nstop_s = 0.05\nplant = "{fmu}"\n[factors]\n'
+                      '"controller.name" = ["dobc", "lqri"]\n')
+    done = subprocess.run([sys.executable, "-m", "cosim", "sweep", str(config), "--out",
+                           str(tmp_path / "out"), "--workers", "1", "--no-plot"],
+                          capture_output=True, text=True,
+                          env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert done.returncode == 2, done.stderr
+    assert said in done.stderr and len(done.stderr.splitlines()) == 1, done.stderr
+    assert not (tmp_path / "out" / "journal.jsonl").exists()  # no run was started
