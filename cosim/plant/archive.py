@@ -70,7 +70,7 @@ _INTERFACE_TAGS = {"cs": ("CoSimulation", "Co-Simulation"),
                    "me": ("ModelExchange", "Model Exchange")}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class FmuArchive:
     """An FMU archive that passed the safety checks, with what they read from it."""
 
@@ -83,6 +83,12 @@ class FmuArchive:
 
     def __fspath__(self) -> str:
         return str(self.path)
+
+    def __str__(self) -> str:  # where a path is formatted, its path (not its bytes)
+        return str(self.path)
+
+    def __repr__(self) -> str:
+        return f"FmuArchive({str(self.path)!r})"
 
     @property
     def name(self) -> str:
