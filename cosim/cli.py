@@ -354,15 +354,15 @@ def _command(argv: list[str] | None) -> int:
 
 
 def _output_closed() -> bool:
-    """Whether stdout or stderr is a pipe whose reader has gone (poll reports an error on the
-    writing end then, see pipe(7))."""
+    """Whether stdout or stderr is a pipe (or socket) whose reader has gone: poll reports an
+    error or hang-up on the writing end then (pipe(7), poll(2))."""
     poll = select.poll()
     for stream in (sys.stdout, sys.stderr):
         try:
             poll.register(stream.fileno(), select.POLLOUT)
         except (AttributeError, ValueError, OSError):  # replaced or closed streams
             continue
-    return any(events & select.POLLERR for _, events in poll.poll(0))
+    return any(events & (select.POLLERR | select.POLLHUP) for _, events in poll.poll(0))
 
 
 def _silence_output() -> None:
