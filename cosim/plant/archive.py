@@ -16,13 +16,21 @@ message naming the file, the problem and the fix:
 `open_archive` makes these checks once per open and keeps what they read (the entry names, the
 model description's bytes and its parsed root) in an `FmuArchive`, which the plant check
 (cosim.plant.check) and `safe_extract` take instead of reading the archive again; FMPy parses
-the very bytes checked here (`FmuArchive.fmpy_description`), from memory.
+the very bytes checked here (`FmuArchive.model_description`), from memory, once per archive.
+An `FmuArchive` is path-like (os.PathLike), so it goes wherever an FMU's path goes: a mapped
+run checks its FMU once and hands the archive to the linearisation, the experiments, the
+plant (FmuPlant, or IsolatedPlant, whose child receives it) and the run.
+
+Because an archive may be extracted a while after it was checked, `safe_extract` refuses a file
+that changed since (its size, modification time or inode) and a shared library whose bytes are
+not those checked, rather than load what nobody checked.
 
 The model description is parsed with defusedxml, which refuses any DTD, entity declaration or
 external reference whatever the document's encoding (looking for the bytes `<!DOCTYPE` misses a
 UTF-16 file), before FMPy's lxml parser, which would expand entities, sees it.
 
-`safe_extract` extracts into a fresh temporary folder, counting the bytes actually written (a
+`safe_extract` extracts into a fresh temporary folder named by its process (`owned_folder`:
+the folders of processes that are gone are removed first), counting the bytes actually written (a
 header can lie about sizes). FMPy's own `extract` rejects backslashes,
 drives and leading slashes, and Python's zipfile drops `..` components and writes symbolic
 links as plain files, so nothing escapes there either; but neither limits the size.
@@ -30,13 +38,17 @@ links as plain files, so nothing escapes there either; but neither limits the si
 
 from __future__ import annotations
 
+import errno
 import io
 import os
+import resource
 import shutil
 import stat
 import tempfile
 import zipfile
+from collections.abc import Iterator
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path, PurePosixPath
 from xml.etree import ElementTree as ET
 
@@ -58,7 +70,7 @@ _INTERFACE_TAGS = {"cs": ("CoSimulation", "Co-Simulation"),
                    "me": ("ModelExchange", "Model Exchange")}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class FmuArchive:
     """An FMU archive that passed the safety checks, with what they read from it."""
 
@@ -67,6 +79,16 @@ class FmuArchive:
     binary_heads: dict[str, tuple[bytes, int]]  # binaries/...: first bytes, size
     description_xml: bytes  # modelDescription.xml as it is in the archive
     root: ET.Element  # ... parsed without DTDs or entities
+    identity: tuple[int, ...]  # the file's (device, inode, size, mtime) when checked
+
+    def __fspath__(self) -> str:
+        return str(self.path)
+
+    def __str__(self) -> str:  # where a path is formatted, its path (not its bytes)
+        return str(self.path)
+
+    def __repr__(self) -> str:
+        return f"FmuArchive({str(self.path)!r})"
 
     @property
     def name(self) -> str:
@@ -81,8 +103,10 @@ class FmuArchive:
         """The interfaces ("cs", "me") the model description declares."""
         return [k for k, (tag, _) in _INTERFACE_TAGS.items() if self.root.find(tag) is not None]
 
-    def fmpy_description(self):
-        """FMPy's ModelDescription of the checked bytes (parsed from memory, not the file)."""
+    @cached_property
+    def model_description(self):
+        """FMPy's ModelDescription of the checked bytes (parsed from memory, not the file,
+        on first use; kept with the archive, and pickled with it to an isolated plant)."""
         from fmpy import read_model_description
 
         buffer = io.BytesIO()
@@ -92,9 +116,17 @@ class FmuArchive:
         return read_model_description(buffer)
 
 
-def open_archive(path: str | os.PathLike) -> FmuArchive:
+def _identity(path: Path) -> tuple[int, ...]:
+    st = path.stat()
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+def open_archive(path: str | os.PathLike | FmuArchive) -> FmuArchive:
     """Raise PlantError unless `path` is a ZIP archive that is safe to read and extract, with a
-    well-formed model description that declares no DTD or entity."""
+    well-formed model description that declares no DTD or entity. An archive already opened
+    is returned as it is."""
+    if isinstance(path, FmuArchive):
+        return path
     path = Path(path)
     name = path.name
     if path.is_dir():
@@ -103,6 +135,7 @@ def open_archive(path: str | os.PathLike) -> FmuArchive:
     if not path.is_file():
         raise PlantError(f"plant FMU {path} does not exist or is not a file: check the path")
     try:
+        identity = _identity(path)
         with zipfile.ZipFile(path) as zf:
             infos = zf.infolist()
             _check_entries(infos, name)
@@ -115,7 +148,7 @@ def open_archive(path: str | os.PathLike) -> FmuArchive:
         raise PlantError(f"{name} cannot be read as a ZIP archive ({e}): download or build it "
                          "again") from None
     return FmuArchive(path, frozenset(i.filename for i in infos), heads, description,
-                      _parse_description(description, name))
+                      _parse_description(description, name), identity)
 
 
 def check_fmu_archive(path: str | os.PathLike | FmuArchive, kind: str = "cs") -> FmuArchive:
@@ -128,21 +161,31 @@ def check_fmu_archive(path: str | os.PathLike | FmuArchive, kind: str = "cs") ->
     return archive
 
 
-def check_archive_safety(path: str | os.PathLike) -> tuple[ET.Element, set[str]]:
-    """`open_archive`'s model description root and entry names."""
-    archive = open_archive(path)
-    return archive.root, set(archive.entries)
-
-
 def safe_extract(path: str | os.PathLike | FmuArchive, kind: str = "cs") -> Path:
     """Check the archive (unless given one `check_fmu_archive` passed), extract it into a fresh
     temporary folder and return that folder."""
     archive = path if isinstance(path, FmuArchive) else check_fmu_archive(path, kind)
-    root = Path(tempfile.mkdtemp(prefix="maglev-fmu-"))
-    written = 0
+    name = archive.name
+    changed = (f"{name} changed since it was checked (it was rewritten or replaced while "
+               "in use): run again once it is complete")
     try:
-        with zipfile.ZipFile(archive.path) as zf:
+        if _identity(archive.path) != archive.identity:
+            raise PlantError(changed)
+        zf = zipfile.ZipFile(archive.path)
+    except (OSError, zipfile.BadZipFile) as e:
+        raise PlantError(f"{name} can no longer be read since it was checked ({e}): it was "
+                         "removed or replaced while in use; run again once it is back") from None
+    try:
+        root = owned_folder(EXTRACTION_PREFIX)
+    except OSError as e:
+        zf.close()
+        raise PlantError(_write_problem(name, "", e)) from None
+    written = 0
+    entry = ""
+    try:
+        with zf:
             for info in zf.infolist():
+                entry = info.filename
                 target = root.joinpath(*PurePosixPath(info.filename).parts)
                 if info.is_dir():
                     target.mkdir(parents=True, exist_ok=True)
@@ -151,16 +194,72 @@ def safe_extract(path: str | os.PathLike | FmuArchive, kind: str = "cs") -> Path
                 if info.filename == _DESCRIPTION:  # the bytes checked and parsed, as they were
                     target.write_bytes(archive.description_xml)
                     continue
-                with zf.open(info) as src, open(target, "xb") as dst:
-                    while chunk := src.read(_CHUNK):
+                checked = archive.binary_heads.get(info.filename)
+                head, size = b"", 0
+                with open(target, "xb") as dst:
+                    for chunk in _chunks(zf, info, changed):
                         written += len(chunk)
+                        size += len(chunk)
                         if written > MAX_UNPACKED_BYTES:
-                            raise PlantError(_too_big(archive.name))
+                            raise PlantError(_too_big(name))
+                        if len(head) < HEAD_BYTES:
+                            head += chunk[:HEAD_BYTES - len(head)]
                         dst.write(chunk)
-    except BaseException:
+                if checked is not None and (head, size) != checked:
+                    raise PlantError(changed)
+    except BaseException as e:
         shutil.rmtree(root, ignore_errors=True)
+        if isinstance(e, OSError):  # reading is _chunks': a failure to write the copy
+            raise PlantError(_write_problem(name, entry, e)) from None
         raise
     return root
+
+
+def _chunks(zf: zipfile.ZipFile, info: zipfile.ZipInfo, changed: str) -> Iterator[bytes]:
+    """The entry's bytes, decompressed; reading them failed only if the file changed since it
+    was read through whole (`changed` says so)."""
+    try:
+        with zf.open(info) as src:
+            while chunk := src.read(_CHUNK):
+                yield chunk
+    except (OSError, EOFError, zipfile.BadZipFile) as e:
+        raise PlantError(f"{changed} ({e})") from None
+
+
+EXTRACTION_PREFIX = "maglev-fmu-"
+
+
+def owned_folder(prefix: str) -> Path:
+    """A fresh folder `<prefix><this pid>-<random>` in the temporary folder, after removing
+    those of `prefix` whose process is gone: one killed (kill -9, a crash in its FMU, a sweep
+    worker that died) had no chance to remove its own, and the next one to start does it."""
+    for folder in Path(tempfile.gettempdir()).glob(f"{prefix}*-*"):
+        try:
+            pid = int(folder.name[len(prefix):].split("-", 1)[0])
+            os.kill(pid, 0)
+        except ValueError:
+            continue  # not one of ours
+        except ProcessLookupError:
+            shutil.rmtree(folder, ignore_errors=True)
+        except OSError:
+            continue  # another user's process: alive
+    return Path(tempfile.mkdtemp(prefix=f"{prefix}{os.getpid()}-"))
+
+
+def _write_problem(name: str, entry: str, error: OSError) -> str:
+    """A failure to write `entry` of the FMU `name` into the temporary folder (by then removed
+    again), with the limit met and the way round it."""
+    where = f"cannot extract {name}: writing {entry or 'its folder'} into {tempfile.gettempdir()}"
+    if error.errno == errno.EFBIG:  # the process's file size limit; Python ignores SIGXFSZ
+        limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+        shown = f"{limit} bytes" if limit != resource.RLIM_INFINITY else "a limit"
+        return (f"{where} exceeds this process's file size limit ({shown}, `ulimit -f`): "
+                "raise it (`ulimit -f unlimited`)")
+    if error.errno in (errno.ENOSPC, errno.EDQUOT):
+        return (f"{where}: no space left on the device (or the quota is used up): free some, "
+                "or point TMPDIR at a folder with room")
+    return (f"{where}: {error.strerror or error}: make the temporary folder writable, or point "
+            "TMPDIR at one that is")
 
 
 # -- the checks ---------------------------------------------------------------------------
@@ -286,4 +385,4 @@ def description_problem(archive: FmuArchive, kind: str) -> str | None:
 
 
 __all__ = ["MAX_RATIO", "MAX_UNPACKED_BYTES", "FmuArchive", "check_fmu_archive",
-           "description_problem", "open_archive", "safe_extract"]
+           "description_problem", "open_archive", "owned_folder", "safe_extract"]
