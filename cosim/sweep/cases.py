@@ -140,11 +140,28 @@ def plant_files(config: SweepConfig) -> tuple[Path, Path | None]:
     from cosim.plant.archive import open_archive
 
     try:  # missing, a folder, not a ZIP, unsafe: every run would fail alike, so none starts
-        open_archive(fmu)
+        archive = open_archive(fmu)
     except PlantError as e:
         named = f" ({plant_map.name} names it)" if plant_map and not config.run["plant"] else ""
         raise PlantError(f"{e}{named}") from None
+    if plant_map is not None:
+        _check_map(plant_map, archive, config.run["interface"])
     return fmu, plant_map
+
+
+def _check_map(plant_map: Path, archive, interface: str | None) -> None:
+    """The map's roles resolved against the FMU's model description (no FMU instance: a
+    plant that crashes must crash in a worker, cosim.sweep.worker): a role that every run
+    would fail to resolve is one error, with its map line, before any run starts."""
+    from cosim.plant.check import inspect_plant
+    from cosim.plant.map import load_plant_map
+    from cosim.plant.preflight import located_problems
+
+    pm = load_plant_map(plant_map)
+    kind = interface or pm.interface
+    problems = located_problems(pm, inspect_plant(archive, pm.plant, kind), kind)
+    if problems:
+        raise PlantError(f"{problems[0]} (every run of the sweep would meet it: none started)")
 
 
 def file_digests(fmu: Path, plant_map: Path | None = None) -> dict[str, str]:

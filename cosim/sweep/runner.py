@@ -185,9 +185,10 @@ def run_sweep(
         warnings.warn(f"--workers {workers} is more than the {local_workers()} cores this "
                       "process may use: the workers share them, so the sweep is no faster, "
                       "and each holds its own interpreter and FMU", SweepWarning, stacklevel=2)
+    files = plant_files(cfg)  # a plant no run could open fails before the folder is made
     out = prepare_dir(Path(out_dir))
     with (_StopSignals() as stop, folder_lock(out),
-          _snapshot(*plant_files(cfg), out) as (fmu, plant_map)):
+          _snapshot(*files, out) as (fmu, plant_map)):
         _remove_leftovers(out)
         cases = expand(cfg, file_digests(fmu, plant_map))
         journal = Journal(out)
