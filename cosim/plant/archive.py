@@ -29,7 +29,7 @@ The model description is parsed with defusedxml, which refuses any DTD, entity d
 external reference whatever the document's encoding (looking for the bytes `<!DOCTYPE` misses a
 UTF-16 file), before FMPy's lxml parser, which would expand entities, sees it.
 
-`safe_extract` extracts into a fresh temporary folder named by its process (`owned_folder`:
+`safe_extract` extracts into a fresh temporary folder named by its process (`cosim.tempdirs`:
 the folders of processes that are gone are removed first), counting the bytes actually written (a
 header can lie about sizes). FMPy's own `extract` rejects backslashes,
 drives and leading slashes, and Python's zipfile drops `..` components and writes symbolic
@@ -57,6 +57,7 @@ import defusedxml.ElementTree as SafeET
 
 from cosim.errors import PlantError
 from cosim.plant.load import HEAD_BYTES, library_problem
+from cosim.tempdirs import owned_folder
 
 MAX_UNPACKED_BYTES = 1 << 30  # 1 GiB: far above any plant FMU (ours is ~100 kB)
 MAX_RATIO = 200  # unpacked/packed per entry; shared libraries and XML compress ~3-10x
@@ -229,23 +230,6 @@ def _chunks(zf: zipfile.ZipFile, info: zipfile.ZipInfo, changed: str) -> Iterato
 EXTRACTION_PREFIX = "maglev-fmu-"
 
 
-def owned_folder(prefix: str) -> Path:
-    """A fresh folder `<prefix><this pid>-<random>` in the temporary folder, after removing
-    those of `prefix` whose process is gone: one killed (kill -9, a crash in its FMU, a sweep
-    worker that died) had no chance to remove its own, and the next one to start does it."""
-    for folder in Path(tempfile.gettempdir()).glob(f"{prefix}*-*"):
-        try:
-            pid = int(folder.name[len(prefix):].split("-", 1)[0])
-            os.kill(pid, 0)
-        except ValueError:
-            continue  # not one of ours
-        except ProcessLookupError:
-            shutil.rmtree(folder, ignore_errors=True)
-        except OSError:
-            continue  # another user's process: alive
-    return Path(tempfile.mkdtemp(prefix=f"{prefix}{os.getpid()}-"))
-
-
 def _write_problem(name: str, entry: str, error: OSError) -> str:
     """A failure to write `entry` of the FMU `name` into the temporary folder (by then removed
     again), with the limit met and the way round it."""
@@ -385,4 +369,4 @@ def description_problem(archive: FmuArchive, kind: str) -> str | None:
 
 
 __all__ = ["MAX_RATIO", "MAX_UNPACKED_BYTES", "FmuArchive", "check_fmu_archive",
-           "description_problem", "open_archive", "owned_folder", "safe_extract"]
+           "description_problem", "open_archive", "safe_extract"]

@@ -45,16 +45,17 @@ import cosim
 from cosim import errors
 from cosim.errors import CosimError, PlantCrashed, PlantTimeout
 from cosim.plant.adapter import INTERFACES, FmuLog
-from cosim.plant.archive import FmuArchive, owned_folder
+from cosim.plant.archive import FmuArchive
 from cosim.plant.channel import CAPACITY, Channel, PeerGone, create_memory
 from cosim.plant.model_exchange import EVENT_TOL_S
 from cosim.plant.roles import PlantInterface
 from cosim.plant.server import CLOSE, LOAD, OK, OUTPUTS, READY, RESET, START, STEP
+from cosim.tempdirs import owned_folder
 
 DEFAULT_TIMEOUT_S = 10.0
 STARTUP_TIMEOUT_S = 120.0  # a fresh interpreter importing numpy and FMPy, on a busy machine
 SERVER_MODULE = "cosim.plant.server"
-FOLDER_PREFIX = "maglev-plant-"  # + the master's pid (cosim.plant.archive's owned_folder)
+FOLDER_PREFIX = "maglev-plant-"  # + the master's pid (cosim.tempdirs)
 _ERROR_TYPES = {cls.__name__: cls for cls in vars(errors).values()
                 if isinstance(cls, type) and issubclass(cls, CosimError)}
 _STDERR_CHARS = 2000  # of the child's stderr, quoted when it dies

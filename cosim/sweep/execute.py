@@ -19,7 +19,6 @@ import signal
 import socket
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from collections import deque
@@ -42,6 +41,7 @@ from cosim.sweep.worker import (
     Trace,
     failure_row,
 )
+from cosim.tempdirs import owned_folder
 
 Outcome = tuple[Case, dict, "np.ndarray | None"]
 BATCH_MAX = 16  # runs per task: a finished batch is journaled at once, so Ctrl-C loses < 16
@@ -198,21 +198,6 @@ class _Worker:
 POOL_PREFIX = "maglev-sweep-pool-"  # + the parent's pid: a pool's folder in the temporary one
 
 
-def _remove_stale_pools() -> None:
-    """The folders of pools whose process is gone (killed, or a Dask worker stopped without
-    its atexit clean-up): its workers died with it (exit_with_parent), so nothing uses them."""
-    for folder in Path(tempfile.gettempdir()).glob(f"{POOL_PREFIX}*-*"):
-        try:
-            pid = int(folder.name[len(POOL_PREFIX):].split("-", 1)[0])
-            os.kill(pid, 0)
-        except ValueError:
-            continue  # not one of ours
-        except ProcessLookupError:
-            shutil.rmtree(folder, ignore_errors=True)
-        except OSError:
-            continue  # another user's process: alive
-
-
 def _cannot_start(e: OSError) -> str:
     where = f" ({e.filename})" if e.filename else ""
     return (f"cannot start a sweep worker: {e.strerror or e}{where}; every finished run is "
@@ -238,9 +223,8 @@ class LocalPool:
         self.workers = workers or local_workers()
         if self.workers < 1:
             raise ConfigError(f"--workers must be at least 1, got {self.workers}")
-        _remove_stale_pools()
-        try:
-            self._folder = Path(tempfile.mkdtemp(prefix=f"{POOL_PREFIX}{os.getpid()}-"))
+        try:  # the folders of pools whose process is gone are removed first
+            self._folder = owned_folder(POOL_PREFIX)
         except OSError as e:
             raise WorkerLost(_cannot_start(e)) from e
         self._started = 0
