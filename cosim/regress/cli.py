@@ -19,13 +19,11 @@ HELP = "run regression cases against their references (or refresh them)"
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Add the `regress` subcommand to the main parser's subparsers."""
-    from cosim.regress.runner import DEFAULT_SUITE
-
     p = subparsers.add_parser("regress", help=HELP, description=__doc__.splitlines()[0])
     source = p.add_mutually_exclusive_group()
     source.add_argument("--suite", type=Path, metavar="FILE",
-                        help=f"a suite file of cases (default: the project's own, "
-                        f"{DEFAULT_SUITE})")
+                        help="a suite file of cases (default: the project's own, "
+                        "tests/reference/suite.toml of the checkout)")
     source.add_argument("--crosscheck", type=Path, metavar="DIR",
                         help="run every model folder of the FMI cross-check layout under DIR "
                         "(<model>.fmu, _ref.opt, _ref.csv, optional _in.csv)")
