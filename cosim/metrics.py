@@ -303,9 +303,10 @@ def settled(metrics: dict[str, float]) -> bool:
 
 
 def table_ii_checks(metrics: dict[str, float], limits: dict[str, float],
-                    scenario: str) -> dict[str, dict]:
+                    scenario: str, completed: bool = True) -> dict[str, dict]:
     """Each Table II limit with the measured value and pass (True), FAIL (False) or n/a (None,
-    with a note: the check does not apply to this scenario).
+    with a note: the check does not apply to this scenario). A run that did not complete
+    fails every check that applies: it has not shown it meets one.
 
     "Zero steady-state error" is judged with the settling band: the final deviation must be
     within 2 % of the peak, the same band the settling time uses. A run that has not settled
@@ -328,6 +329,8 @@ def table_ii_checks(metrics: dict[str, float], limits: dict[str, float],
               and not settled(metrics)):  # its time is only where the run stopped
             check["pass"] = False
             check["note"] = NOT_SETTLED
+        if not completed and check["pass"] is not None:
+            check["pass"] = False
         checks[key] = check
     return checks
 

@@ -27,7 +27,7 @@ from controllers import (
 from cosim.design_cache import cached_design
 from cosim.errors import ConfigError
 from cosim.master import Trajectory, grid_size, simulate
-from cosim.metrics import CHECKS, table_ii_checks, table_ii_limits
+from cosim.metrics import table_ii_checks, table_ii_limits
 from cosim.options import DEFAULTS, check_options
 from cosim.plant import FmuPlant
 from cosim.plant.map import PlantMap, load_plant_map
@@ -251,11 +251,7 @@ def run_on(
                     record_every=o["record_every"], operating_point=operating_point,
                     progress=progress, coupling=o["coupling"])
     metrics = traj.metrics
-    checks = table_ii_checks(metrics, limits, scenario)
-    if traj.status != "completed":
-        for key in CHECKS:  # a run that stopped early has not shown it meets one that applies
-            if checks[key]["pass"] is not None:
-                checks[key]["pass"] = False
+    checks = table_ii_checks(metrics, limits, scenario, traj.status == "completed")
     return RunResult(
         trajectory=traj, metrics=metrics, table_ii=checks,
         gains=ctrl.gains, config=config, status=traj.status, message=traj.message,

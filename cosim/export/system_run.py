@@ -225,11 +225,7 @@ def run_system(path: str | Path, stop_s: float, coupling: str = "gauss-seidel",
     design = PAPER.with_values(**{k: v for k, v in (plant_parameters or {}).items()
                                   if k in PAPER.as_dict()})
     limits = table_ii_limits(design.Go, design.Io, design.Rc)
-    checks = table_ii_checks(traj.metrics, limits, scenario.kind)
-    if traj.status != "completed":
-        for check in checks.values():  # a run that stopped early has not shown it meets one
-            if check["pass"] is not None:  # ... of those that apply (None: n/a)
-                check["pass"] = False
+    checks = table_ii_checks(traj.metrics, limits, scenario.kind, traj.status == "completed")
     config = {"system": str(path), "plant": files["plant"].name, "interface": "cs",
               "controller": files["controller"].name, "scenario": scenario.describe(),
               "step_s": step_s, "start_s": start_s, "stop_s": stop_s, "coupling": coupling,
