@@ -154,6 +154,9 @@ def check_system_arguments(args: argparse.Namespace) -> None:
         raise ConfigError(f"{flag} cannot be used with --system: the archive gives the plant, "
                           "the controller, the scenario and the step; change them with "
                           "export-system (or in the archive's parameter set)")
+    if args.system.is_dir():
+        raise ConfigError(f"--system {args.system} is a directory, not an SSP archive: give "
+                          "the .ssp file that export-system wrote")
     if not args.system.is_file():
         raise ConfigError(f"--system {args.system}: no such file; write one with export-system")
     from cosim.export.system_run import check_archive

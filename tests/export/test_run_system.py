@@ -66,6 +66,23 @@ def test_an_archive_of_another_loop_is_refused_in_one_line(ssp, tmp_path):
     assert not (tmp_path / "run").exists()  # refused before the run folder is made
 
 
+@pytest.mark.parametrize("given, said", [
+    ("missing.ssp", "no such file; write one with export-system"),
+    ("a_folder", "is a directory, not an SSP archive"),
+    ("cut.ssp", "not a readable SSP archive"),
+])
+def test_a_system_that_is_no_archive_is_named_in_one_line(ssp, tmp_path, given, said):
+    path = tmp_path / given
+    if given == "a_folder":
+        path.mkdir()
+    elif given == "cut.ssp":
+        path.write_bytes(ssp.read_bytes()[:2000])
+    done = _cli("run", "--system", str(path), "--no-plot", "--out", str(tmp_path / "run"))
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+    assert said in done.stderr
+    assert not (tmp_path / "run").exists()
+
+
 def test_options_the_archive_decides_are_refused(ssp, tmp_path):
     for extra in (["--controller", "lqr"], ["--step", "0.002"], ["--gradient", "0.1"],
                   ["--plant", str(ssp)]):
