@@ -337,16 +337,18 @@ def _table_rows(rows: Iterable[dict], cases: list[Case]) -> list[dict]:
             for r in rows if r["run_id"] in by_id]
 
 
-def _refuse_redesign_of_unmodelled(plant_map: Path, fmu: Path, interface: str) -> None:
+def _refuse_redesign_of_unmodelled(plant_map: Path) -> None:
     """Redesign means the paper's model at the perturbed parameters: wrong for a plant whose
-    gains come from its own matrices or linearisation."""
-    from cosim.run import mapped_plant
+    gains come from its own model. Only linear_model = "analytic" designs from the paper's
+    (cosim.plant.preflight: "auto" linearises, identifies or takes the matrices), so the map
+    says it, without opening the FMU here (a crash in it must crash a worker, not the sweep)."""
+    from cosim.plant.map import load_plant_map
 
-    source = mapped_plant(plant_map, fmu, interface)[2].source
-    if not source.startswith("analytic"):
+    source = load_plant_map(plant_map).linear_model
+    if source != "analytic":
         raise ConfigError(
             f"controller.redesign = true designs from the paper's analytic model, but "
-            f"{plant_map.name} gives its own ({source.split(' ')[0]}) model: set linear_model = "
+            f"{plant_map.name} gives its own ({source}) model: set linear_model = "
             "\"analytic\" in the map, or sweep without redesign")
 
 
@@ -356,7 +358,7 @@ def _execute(cfg: SweepConfig, todo: list[Case], journal: Journal, scheduler: st
     """Run `todo`, journaling each row as it arrives (signals deferred: `stop`'s checkpoints
     are where they take effect)."""
     if plant_map is not None and cfg.controller["redesign"]:
-        _refuse_redesign_of_unmodelled(plant_map, fmu, cfg.run["interface"])
+        _refuse_redesign_of_unmodelled(plant_map)
     stop.checkpoint()
     if scheduler:
         pool = DaskPool(scheduler, fmu, plant_map, run_timeout_s=cfg.run["timeout_s"])
