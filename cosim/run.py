@@ -98,10 +98,12 @@ _DESIGNS: OrderedDict[tuple, DiscreteController] = OrderedDict()
 _DESIGNS_KEPT = 32
 
 
-def _design(name: str, model: LinearModel, step_s: float, **options) -> DiscreteController:
-    """design_controller, remembered for the last few designs: a sweep or a reused plant runs
-    the same design again and again, and an LQR-I design alone solves dozens of Riccati
-    equations. Each call gets a fresh controller (its own state and buffers)."""
+def designed(name: str, model: LinearModel, step_s: float, **options) -> DiscreteController:
+    """The controller as `run` designs it: design_controller, checked (`_checked_design`: a
+    ConfigError naming the options it cannot work with), kept in the user cache
+    (cosim.design_cache) and remembered here for the last few designs, since a sweep or a
+    reused plant runs the same design again and again, and an LQR-I design alone solves dozens
+    of Riccati equations. Each call gets a fresh controller (its own state and buffers)."""
     key = (name, model.A.tobytes(), model.Bu.tobytes(), model.Bd.tobytes(),
            model.C.tobytes(), step_s, tuple(sorted(options.items())))
     if key not in _DESIGNS:
@@ -231,7 +233,7 @@ def run_on(
         )
     limits = table_ii_limits(params.Go, params.Io, params.Rc)
     model = model or paper_model(params)
-    ctrl = _design(controller, model, step_s,
+    ctrl = designed(controller, model, step_s,
                    u_limit_V=limits["peak_u_coil_V"] if o["voltage_limit"] else None,
                    **{name: o[name] for name in design})
     config = {

@@ -10,9 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
-from controllers import CONTROLLERS, design_controller, paper_model
+from controllers import CONTROLLERS, paper_model
 from controllers.discrete import DiscreteController
 from cosim.arguments import number
 from cosim.errors import ConfigError, OutputError
@@ -78,19 +76,14 @@ def add_parser(subparsers) -> None:
 def _designed(args: argparse.Namespace) -> DiscreteController:
     """The controller `run` would design with these options (the paper's plant)."""
     from cosim.cli import _design_options as given_design_options
+    from cosim.run import designed
 
     step_s = check("step_s", args.step, label="--step")
     options = {name: check(name, value, label=f"--{name.replace('_', '-')}")
                for name, value in given_design_options(args).items()}
     limit = table_ii_limits(PAPER.Go, PAPER.Io, PAPER.Rc)["peak_u_coil_V"]
-    try:
-        with np.errstate(all="ignore"):  # an overflow shows in the gains (padded() checks)
-            return design_controller(
-                args.controller, paper_model(PAPER), step_s,
-                u_limit_V=limit if args.voltage_limit else None, **options)
-    except ValueError as e:  # the design's own refusals, and numpy's LinAlgError
-        raise ConfigError(f"cannot design the {args.controller} controller: "
-                          f"{str(e).rstrip('.')}; choose options nearer the defaults") from None
+    return designed(args.controller, paper_model(PAPER), step_s,
+                    u_limit_V=limit if args.voltage_limit else None, **options)
 
 
 def export_controller(args: argparse.Namespace) -> int:

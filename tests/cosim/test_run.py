@@ -126,12 +126,12 @@ def test_the_scenario_sampled_in_chunks_is_the_scenario_on_the_whole_grid(fmus, 
 
 def test_a_remembered_design_is_a_fresh_controller_each_time():
     from controllers import paper_model
-    from cosim.run import _design
+    from cosim.run import designed
     from fmu.parameters import PAPER
 
-    a = _design("dobc", paper_model(PAPER), 1e-3, observer_gain=15.0)
+    a = designed("dobc", paper_model(PAPER), 1e-3, observer_gain=15.0)
     a.output(np.array([0.0, 0.0, 0.001]))
-    b = _design("dobc", paper_model(PAPER), 1e-3, observer_gain=15.0)
+    b = designed("dobc", paper_model(PAPER), 1e-3, observer_gain=15.0)
     assert a is not b and np.all(b.xc == 0.0) and np.any(a.xc != 0.0)  # no shared state
     assert b.gains == a.gains
 
