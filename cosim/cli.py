@@ -201,7 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _run(args: argparse.Namespace) -> int:
+def _run(args: argparse.Namespace, figures=None) -> int:
     from cosim.output import RunFolder, write_run
     from cosim.progress import terminal_progress
     from cosim.run import run
@@ -216,7 +216,7 @@ def _run(args: argparse.Namespace) -> int:
     write_error: OutputError | None = None
     interrupted_writing = False
     # claimed before simulating: a folder in use or unwritable fails now, not after the run
-    with RunFolder(out, figures_ahead=not args.no_plot) as folder:
+    with RunFolder(out, figures=figures, figures_ahead=not args.no_plot) as folder:
         progress = terminal_progress(args.start, args.stop, args.step)
         try:
             result = export_cli.run_system(args, progress) if args.system else run(
@@ -328,9 +328,10 @@ def _build_fmu(args: argparse.Namespace) -> int:
 CLOSED_OUTPUT_STATUS = 128 + signal.SIGPIPE
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, figures=None) -> int:
+    """The command of `argv`; figures: a FigureProcess started for a `run` (cosim.__main__)."""
     try:
-        return _command(argv)
+        return _command(argv, figures)
     except BrokenPipeError:  # also from printing an error, or argparse's help
         if not _output_closed():  # some other pipe (a child's): a bug to show, not to hide
             raise
@@ -338,13 +339,16 @@ def main(argv: list[str] | None = None) -> int:
         return CLOSED_OUTPUT_STATUS
 
 
-def _command(argv: list[str] | None) -> int:
+def _command(argv: list[str] | None, figures) -> int:
     args = build_parser().parse_args(argv)
+    if figures is not None and (args.command != "run" or args.no_plot):
+        figures.close()  # started on a guess from the arguments, which the parser corrected
+        figures = None
     commands = {"run": _run, "reproduce": _reproduce, "check-plant": _check_plant,
                 "regress": regress_cli.command, "sweep": sweep_cli.command,
                 "build-fmu": _build_fmu, **export_cli.COMMANDS}
     try:
-        return commands[args.command](args)
+        return _run(args, figures) if args.command == "run" else commands[args.command](args)
     except (CosimError, FmuBuildError) as e:
         print(f"maglev-cosim {args.command}: error: {e}", file=sys.stderr)
         return 2

@@ -1,175 +1,205 @@
-"""A run's figures drawn by a helper process that imports matplotlib while the run simulates.
+"""A run's figures drawn by helper processes that import matplotlib while the run simulates.
 
-Importing matplotlib costs ~0.3 s (it builds the docstrings of every artist class), as long as
-a whole 5 s run without figures, and drawing the four figures ~0.2 s more (README,
-"Performance"). `maglev-cosim run` starts this helper when it claims its output folder, before
-the simulation, so that the import runs on another core meanwhile; the figures are then drawn
-there from the run's series, into the temporaries that cosim.output stages.
+Importing matplotlib costs ~0.4 s (it builds the docstrings of every artist class), twice what
+a 5 s run takes from start to finish without figures, and each figure ~50 ms more to draw and
+write (README, "Performance"). So `maglev-cosim run` forks this helper as the first thing it
+does (cosim.__main__), before it imports numpy or anything else, and the import runs on the
+other core while the run starts and simulates. Once ready (matplotlib imported, one figure
+drawn so that the fonts are loaded) the helper forks a second worker, and the run's four
+figures are drawn two at a time, from the run's series, into the temporaries cosim.output
+stages. (`RunFolder(figures_ahead=True)` starts one when it claims its folder, if the command
+did not.)
 
 The figures are the same bytes as drawn in the run's own process (both call cosim.plots), and
 nothing depends on the helper: if it cannot be started, dies, hangs past TIMEOUT_S or fails
-other than by an OSError, the figure is drawn in the run's process as without it. An OSError
-(disk full, permission) is raised in the run's process as if it had been its own, so the run
-folder says which file is missing and why (cosim.output).
+other than by an OSError, the figures it did not draw are drawn in the run's process. An OSError
+(disk full, permission) is returned as the run's own, so the run folder says which file is
+missing and why (cosim.output).
 
-The helper ignores Ctrl-C (a first one stops the simulation, and its figures are still drawn),
-exits when its input closes (also when the run's process is killed) and is killed by `close`.
-Protocol: one JSON line per figure in each direction.
+Linux only (a fork without exec is not safe on macOS, and memfd is Linux's): elsewhere there is
+no helper and the figures are drawn in the run's process.
+
+Protocol: one JSON message per figure each way, on two SOCK_SEQPACKET socket pairs (a message
+arrives whole, and each request is taken by whichever worker is free). The series go as an .npz
+in a memfd whose descriptor travels with each request (SCM_RIGHTS), so no file is left behind
+whatever happens to either process. The workers ignore Ctrl-C (a first one stops the
+simulation, and its figures are still drawn), are a process group of their own that `close`
+stops, and exit when the request socket closes (also when the run's process is killed).
 """
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import select
 import signal
-import subprocess
+import socket
 import sys
-import tempfile
 from pathlib import Path
 
-import numpy as np
+# what the parent imports here is light: cosim.__main__ starts the helper before numpy
 
-TIMEOUT_S = 120.0  # for one figure, the import included: far beyond any figure drawn
+TIMEOUT_S = 120.0  # for one figure, the helper's imports included: far beyond any figure drawn
+GRACE_S = 1.0  # for idle workers to end once told to: milliseconds, unless one is stuck
+_MESSAGE_BYTES = 65536  # a request or reply (a few hundred bytes of JSON) fits many times over
 
-# The helper loads this file and cosim/plots.py by their paths, not as the cosim package,
-# whose __init__ imports the whole master (numpy, FMPy, the controllers: another 0.3 s before
-# matplotlib); neither file imports the rest of cosim.
-_CHILD = ("from importlib.util import module_from_spec, spec_from_file_location\n"
-          "spec = spec_from_file_location('maglev_cosim_figure_process', {here!r})\n"
-          "module = module_from_spec(spec)\n"
-          "spec.loader.exec_module(module)\n"
-          "module.serve()\n")
+
+def _workers() -> int:
+    """Two workers for the four figures where two cores are free to run them, else one."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    return 2 if cores >= 2 else 1
 
 
 class FigureProcess:
-    """The helper process; `draw(result, name, path)` writes figure `name` to `path`.
+    """The helper; `draw(result, {name: path})` writes each figure `name` to its `path`."""
 
-    fork (default: on Linux): the helper is a fork of this process, made before the FMU is
-    loaded, so it has numpy already and imports only matplotlib (~0.1 s sooner ready than a
-    fresh interpreter); it keeps no file of this one open (the run folder's lock included) and
-    ends by os._exit. Elsewhere (a fork without exec is not safe on macOS) and with fork=False,
-    a fresh interpreter.
-    """
-
-    def __init__(self, fork: bool | None = None) -> None:
-        self._data: Path | None = None
+    def __init__(self) -> None:
         self._pid: int | None = None
-        self._proc: subprocess.Popen | None = None
-        self._requests = self._replies = None
+        self._requests: socket.socket | None = None
+        self._replies: socket.socket | None = None
+        self._series: int | None = None  # the memfd of the series, once sent
+        if not sys.platform.startswith("linux"):
+            return
         try:
-            if sys.platform.startswith("linux") if fork is None else fork:
-                self._fork()
-            else:
-                self._spawn()
-        except (OSError, ValueError):  # no process to be had (or no interpreter to start)
+            self._fork()
+        except OSError:  # no process to be had
             self.close()
 
     @property
     def running(self) -> bool:
         return self._pid is not None
 
-    def _spawn(self) -> None:
-        self._proc = subprocess.Popen(
-            [sys.executable, "-c", _CHILD.format(here=str(Path(__file__).resolve()))],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-        self._pid, self._requests, self._replies = self._proc.pid, self._proc.stdin, \
-            self._proc.stdout
-
     def _fork(self) -> None:
-        requests_r, requests_w = os.pipe()
-        replies_r, replies_w = os.pipe()
+        requests, their_requests = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        replies, their_replies = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self._requests, self._replies = requests, replies
         pid = os.fork()
         if pid == 0:  # the helper: never back into the caller's code, nor its atexit handlers
             code = 1
             try:
+                os.setpgid(0, 0)
                 signal.signal(signal.SIGINT, signal.SIG_IGN)
-                _keep_only(requests_r, replies_w)
-                serve(os.fdopen(requests_r), os.fdopen(replies_w, "w"))
+                _keep_only(their_requests.fileno(), their_replies.fileno())
+                serve(their_requests, their_replies, _workers())
                 code = 0
             finally:
                 os._exit(code)
-        os.close(requests_r)
-        os.close(replies_w)
+        try:
+            os.setpgid(pid, pid)  # here too: the group exists before `close` may kill it
+        except OSError:  # it made the group itself already (or has ended: close reaps it)
+            pass
         self._pid = pid
-        self._requests, self._replies = os.fdopen(requests_w, "w"), os.fdopen(replies_r)
+        their_requests.close()
+        their_replies.close()
 
-    def draw(self, result, name: str, path: Path) -> None:
-        """Figure `name` of `result` into `path`, by the helper or, failing it, here."""
+    def draw(self, result, paths: dict[str, Path]) -> dict[str, OSError]:
+        """Each figure of `paths` written to its path, by the helper or, those it did not
+        draw, here. Returns the OSError of each figure that could not be written."""
         from cosim.plots import run_figure, save_run_figure
 
+        pending, errors = dict(paths), {}
         if self.running:
             try:
-                reply = self._ask(result, name, path)
-            except BaseException:  # Ctrl-C while waiting: stop it before path is removed
-                self.close()
+                replies = self._ask(result, paths)
+            except BaseException:  # Ctrl-C while waiting: stop it before the paths are removed
+                self.close(at_once=True)
                 raise
-            if reply is not None:
+            for name, reply in replies.items():
                 if "errno" in reply:
-                    raise OSError(reply["errno"], reply["strerror"], str(path))
-                if reply.get("ok"):
-                    return
-            self.close()  # it failed otherwise: no longer trusted, drawn here
-        save_run_figure(run_figure(result, name), path)
+                    errors[name] = OSError(reply["errno"], reply["strerror"], str(paths[name]))
+                if "errno" in reply or reply.get("ok") is True:
+                    del pending[name]
+            if pending:  # it failed otherwise: no longer trusted, drawn here
+                self.close(at_once=True)
+        for name, path in pending.items():
+            try:
+                save_run_figure(run_figure(result, name), path)
+            except OSError as e:
+                errors[name] = e
+        return errors
 
-    def close(self) -> None:
-        """Stop the helper (whatever it is doing) and remove what it was given."""
+    def close(self, at_once: bool = False) -> None:
+        """Stop the helper's workers and free what they were given. Idle workers end by
+        themselves once their requests close, the first reaping the others (it is their
+        parent); any still busy after GRACE_S, or all at once, are killed."""
         pid, self._pid = self._pid, None
         if pid is not None:
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            if self._proc is not None:
-                self._proc.wait()
-            else:
-                os.waitpid(pid, 0)
-        self._proc = None
-        for stream in (self._requests, self._replies):
-            try:
-                if stream is not None:
-                    stream.close()
-            except OSError:
-                pass
+            if not at_once:
+                self._requests.shutdown(socket.SHUT_RDWR)
+            if at_once or not _ended_within(pid, GRACE_S):
+                try:
+                    os.killpg(pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+            os.waitpid(pid, 0)
+        for channel in (self._requests, self._replies):
+            if channel is not None:
+                channel.close()
         self._requests = self._replies = None
-        if self._data is not None:
-            self._data.unlink(missing_ok=True)
-            self._data = None
+        if self._series is not None:
+            os.close(self._series)
+            self._series = None
 
-    def _ask(self, result, name: str, path: Path) -> dict | None:
-        """The helper's reply for one figure, or None if it did not give one."""
+    def _ask(self, result, paths: dict[str, Path]) -> dict[str, dict]:
+        """The helper's reply for each figure it answered within TIMEOUT_S of the last."""
+        replies: dict[str, dict] = {}
         try:
-            if self._data is None:
-                self._data = _save_series(result)
+            if self._series is None:
+                self._series = _series_memfd(result)
             cfg = result.config
-            request = {"data": str(self._data), "figure": name, "path": str(path),
-                       "config": {"controller": cfg["controller"],
-                                  "scenario": {"name": cfg["scenario"]["name"]},
-                                  "interface": cfg["interface"]}}
-            self._requests.write(json.dumps(request) + "\n")
-            self._requests.flush()
-            ready, _, _ = select.select([self._replies], [], [], TIMEOUT_S)
-            line = self._replies.readline() if ready else ""
-            reply = json.loads(line) if line else None
+            config = {"controller": cfg["controller"],
+                      "scenario": {"name": cfg["scenario"]["name"]},
+                      "interface": cfg["interface"]}
+            for name, path in paths.items():
+                request = {"figure": name, "path": str(path), "config": config}
+                socket.send_fds(self._requests, [json.dumps(request).encode()], [self._series])
+            while len(replies) < len(paths):
+                ready, _, _ = select.select([self._replies], [], [], TIMEOUT_S)
+                message = self._replies.recv(_MESSAGE_BYTES) if ready else b""
+                reply = json.loads(message) if message else None
+                if not isinstance(reply, dict) or reply.get("figure") not in paths:
+                    break
+                replies[reply["figure"]] = reply
         except (OSError, ValueError):
-            return None
-        return reply if isinstance(reply, dict) else None
+            pass
+        return replies
 
 
-def _save_series(result) -> Path:
-    """The series the figures plot, in a temporary .npy bundle for the helper."""
+def _ended_within(pid: int, seconds: float) -> bool:
+    """Whether child `pid` has ended (not yet reaped) within `seconds`."""
+    try:
+        handle = os.pidfd_open(pid)
+    except OSError:  # a kernel before 5.3: no waiting, killed at once
+        return False
+    try:
+        return bool(select.select([handle], [], [], seconds)[0])
+    finally:
+        os.close(handle)
+
+
+def _series_memfd(result) -> int:
+    """The series the figures plot, as an .npz in an anonymous memory file (memfd)."""
+    import numpy as np
+
     from cosim.plots import RUN_FIGURES
 
     traj = result.trajectory
     columns = ["time", *(column for column, *_ in RUN_FIGURES)]
-    fd, name = tempfile.mkstemp(prefix="maglev-cosim-figures-", suffix=".npz")
+    buffer = io.BytesIO()
+    np.savez(buffer, **{c: np.asarray(traj[c]) for c in columns})
+    fd = os.memfd_create("maglev-cosim-figures", os.MFD_CLOEXEC)
     try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **{c: np.asarray(traj[c]) for c in columns})
-    except BaseException:  # a full disk or a file-size limit: no partial bundle left
-        Path(name).unlink(missing_ok=True)
+        view = memoryview(buffer.getbuffer())
+        while view:
+            view = view[os.write(fd, view):]
+    except BaseException:
+        os.close(fd)
         raise
-    return Path(name)
+    return fd
 
 
 class _Series:
@@ -194,41 +224,53 @@ def _keep_only(*keep: int) -> None:
                 pass
 
 
-def serve(requests=None, replies=None) -> None:
-    """The helper's side: draw the figures asked for on `requests` (standard input) until it
-    closes, one reply each on `replies` (standard output)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    requests, replies = requests or sys.stdin, replies or sys.stdout
-    plots = sys.modules.get("cosim.plots")  # a forked helper has it already
-    if plots is None:
-        from importlib.util import module_from_spec, spec_from_file_location
+def serve(requests: socket.socket, replies: socket.socket, workers: int = 1) -> None:
+    """The helper's side: get ready, fork the other workers, and draw the figures asked for on
+    `requests` until it closes, one reply each on `replies`."""
+    import numpy as np
 
-        spec = spec_from_file_location("maglev_cosim_plots",
-                                       Path(__file__).with_name("plots.py"))
-        plots = module_from_spec(spec)
-        spec.loader.exec_module(plots)
-    run_figure, save_run_figure = plots.run_figure, plots.save_run_figure
-    plots._run_canvas()  # matplotlib imported and the figure made before the first request
-    loaded: dict[str, dict] = {}
-    for line in requests:
+    from cosim import plots
+
+    fig, _, _ = plots._run_canvas()  # matplotlib imported and the figure made
+    fig.canvas.draw()  # and drawn once: the fonts are loaded before the first request
+    others = []
+    for _ in range(workers - 1):
+        pid = os.fork()
+        if pid == 0:
+            others = []
+            break
+        others.append(pid)
+    loaded: tuple[tuple[int, int], dict] | None = None  # the series last read, by its file
+    while True:
         try:
-            request = json.loads(line)
-            if request["data"] not in loaded:
-                with np.load(request["data"], allow_pickle=False) as bundle:
-                    loaded = {request["data"]: {k: bundle[k] for k in bundle.files}}
-                # read: removed now, so that not even a run killed with -9 leaves it behind
-                Path(request["data"]).unlink(missing_ok=True)
-            fig = run_figure(_Series(loaded[request["data"]], request["config"]),
-                             request["figure"])
+            message, fds, _, _ = socket.recv_fds(requests, _MESSAGE_BYTES, 1)
+        except OSError:
+            break
+        if not message:
+            break
+        reply: dict = {}
+        try:
+            request = json.loads(message)
+            reply["figure"] = request["figure"]
+            stat = os.fstat(fds[0])
+            if loaded is None or loaded[0] != (stat.st_dev, stat.st_ino):
+                data = os.pread(fds[0], stat.st_size, 0)  # not the offset its sender shares
+                with np.load(io.BytesIO(data), allow_pickle=False) as bundle:
+                    loaded = ((stat.st_dev, stat.st_ino), {k: bundle[k] for k in bundle.files})
+            drawn = plots.run_figure(_Series(loaded[1], request["config"]), request["figure"])
         except Exception as e:  # the run's process draws it itself and meets this there
-            reply = {"error": f"{type(e).__name__}: {e}"}
+            reply["error"] = f"{type(e).__name__}: {e}"
         else:
             try:
-                save_run_figure(fig, Path(request["path"]))
-                reply = {"ok": True}
+                plots.save_run_figure(drawn, Path(request["path"]))
+                reply["ok"] = True
             except OSError as e:  # writing the file: the run's process reports it as its own
-                reply = {"errno": e.errno, "strerror": e.strerror or str(e)}
+                reply.update(errno=e.errno, strerror=e.strerror or str(e))
             except Exception as e:
-                reply = {"error": f"{type(e).__name__}: {e}"}
-        replies.write(json.dumps(reply) + "\n")
-        replies.flush()
+                reply["error"] = f"{type(e).__name__}: {e}"
+        finally:
+            for fd in fds:
+                os.close(fd)
+        replies.send(json.dumps(reply).encode())
+    for pid in others:  # the first worker outlives the others: reaping it reaps them all
+        os.waitpid(pid, 0)

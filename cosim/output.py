@@ -91,8 +91,9 @@ class RunFolder:
     """An output folder claimed by one run: created, locked, cleared of a killed run's
     temporaries; `with RunFolder(path) as folder:` holds it until the block ends.
 
-    figures_ahead: once claimed, start the process that will draw the run's figures
-    (cosim.figure_process), so that it imports matplotlib while the run simulates.
+    figures: the process that will draw the run's figures (cosim.figure_process), started
+    by the command already; the folder closes it when released. figures_ahead: without one,
+    start it once claimed, so that it imports matplotlib while the run simulates.
 
     A run that never started writing (its plant would not open, say) leaves no trace: the
     folders the claim created are removed again, its lock file with them; a folder that was
@@ -101,11 +102,12 @@ class RunFolder:
     folder's lock file, and claims the folder afresh rather than write into one about to go.
     """
 
-    def __init__(self, path: str | os.PathLike, figures_ahead: bool = False) -> None:
+    def __init__(self, path: str | os.PathLike, figures=None, figures_ahead: bool = False
+                 ) -> None:
         self.path = Path(path)
         self._lock: int | None = None
         self._figures_ahead = figures_ahead
-        self.figures = None  # the FigureProcess, while claimed with figures_ahead
+        self.figures = figures  # the FigureProcess, if any, until released
         self._created: list[Path] = []  # the folders the claim made, deepest first
         self._staged = False  # whether the run began writing its files
 
@@ -144,7 +146,7 @@ class RunFolder:
         except BaseException:
             self.release()
             raise
-        if self._figures_ahead:
+        if self._figures_ahead and self.figures is None:
             from cosim.figure_process import FigureProcess
 
             self.figures = FigureProcess()
@@ -214,6 +216,24 @@ class RunFolder:
             tmp.unlink(missing_ok=True)
             raise
         return tmp
+
+    def stage_together(self, names: Sequence[str],
+                       write: Callable[[dict[str, Path]], dict[str, OSError]]
+                       ) -> tuple[dict[str, Path], dict[str, OSError]]:
+        """`stage` for files written at once (the figures, by two processes): write(temps)
+        returns the OSError of each file it could not write. Returns the complete temporaries
+        and those errors; the others' temporaries are removed (also if write raises)."""
+        self._staged = True
+        temps = {name: self._temporary(name) for name in names}
+        try:
+            errors = write(temps)
+        except BaseException:
+            for tmp in temps.values():
+                tmp.unlink(missing_ok=True)
+            raise
+        for name in errors:
+            temps.pop(name).unlink(missing_ok=True)
+        return temps, errors
 
     def replace_files(self, staged: dict[str, Path], missing: dict[str, str]) -> list[Path]:
         """Remove every run file in the folder, then rename the staged ones into place; a file
@@ -342,12 +362,23 @@ def _write_csv(result) -> Callable[[Path], None]:
     return lambda tmp: write_result_csv(tmp, traj.columns, traj.data)
 
 
-def _write_figure(result, name: str, folder: RunFolder) -> Callable[[Path], None]:
+def _write_figures(result, folder: RunFolder) -> Callable[[dict[str, Path]], dict[str, OSError]]:
+    """The run's figures into their temporaries: by the folder's figure process, else here."""
     if folder.figures is not None:
-        return lambda tmp: folder.figures.draw(result, name, tmp)
-    from cosim.plots import run_figure, save_run_figure
+        return lambda temps: folder.figures.draw(result, temps)
 
-    return lambda tmp: save_run_figure(run_figure(result, name), tmp)
+    def draw_here(temps: dict[str, Path]) -> dict[str, OSError]:
+        from cosim.plots import run_figure, save_run_figure
+
+        errors = {}
+        for name, tmp in temps.items():
+            try:
+                save_run_figure(run_figure(result, name), tmp)
+            except OSError as e:
+                errors[name] = e
+        return errors
+
+    return draw_here
 
 
 def write_run(result, out: str | os.PathLike | RunFolder, plot: bool = True) -> list[Path]:
@@ -367,13 +398,15 @@ def write_run(result, out: str | os.PathLike | RunFolder, plot: bool = True) -> 
     missing: dict[str, str] = {}
     interrupted = False
     try:
-        for name in planned:
-            writer = (_write_csv(result) if name == "result.csv"
-                      else _write_figure(result, name, out))
-            try:
-                staged[name] = out.stage(name, writer)
-            except OSError as e:
-                missing[name] = describe_os_error(out.path / name, e)
+        try:
+            staged["result.csv"] = out.stage("result.csv", _write_csv(result))
+        except OSError as e:
+            missing["result.csv"] = describe_os_error(out.path / "result.csv", e)
+        if len(planned) > 1:
+            drawn, errors = out.stage_together(planned[1:], _write_figures(result, out))
+            staged.update(drawn)
+            missing.update({name: describe_os_error(out.path / name, e)
+                            for name, e in errors.items()})
     except KeyboardInterrupt:
         interrupted = True
         missing.update({n: INTERRUPTED for n in planned if n not in staged and n not in missing})

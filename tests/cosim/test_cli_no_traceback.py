@@ -134,7 +134,7 @@ def test_kill_9_of_a_run_leaves_no_process_and_the_next_run_no_folder(tmp_path, 
 def test_a_broken_pipe_of_its_own_is_not_taken_for_a_closed_output(tmp):
     # stdout and stderr are open: a BrokenPipeError is then some other pipe's (a bug), shown
     code = ("import sys, cosim.cli as cli\n"
-            "def command(argv):\n    raise BrokenPipeError(32, 'a child pipe')\n"
+            "def command(argv, figures):\n    raise BrokenPipeError(32, 'a child pipe')\n"
             "cli._command = command\nsys.exit(cli.main([]))\n")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        env=dict(os.environ, PYTHONPATH=str(ROOT)))
