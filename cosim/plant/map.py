@@ -38,7 +38,6 @@ FMU has Model Exchange, else identify.
 from __future__ import annotations
 
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -140,6 +139,8 @@ def load_plant_map(path: str | Path, fmu: str | Path | None = None) -> PlantMap:
         raise PlantError(f"{path.name} is not valid TOML: byte {raw[e.start]:#04x} at line "
                          f"{line} is not UTF-8 (a TOML file is UTF-8 text): save it as "
                          "UTF-8") from None
+    import tomllib  # only a mapped run reads TOML: not every command's start-up
+
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

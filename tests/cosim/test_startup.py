@@ -89,3 +89,18 @@ def test_scheduler_without_dask_names_the_extra(tmp_path):
     assert "Traceback" not in done.stderr
     assert done.stderr.splitlines()[-1] == ("maglev-cosim sweep: error: --scheduler needs "
                                             "Dask: pip install 'maglev-cosim[cluster]'")
+
+
+def test_the_package_loads_the_master_when_first_used(tmp_path):
+    """`import cosim` is light (the command forks its figure helper before numpy:
+    cosim.__main__), and `cosim.run` is the function however the module was imported."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    code = ("import sys, cosim\n"
+            "print(sorted(m for m in ('numpy', 'fmpy', 'cosim.run') if m in sys.modules))\n"
+            "import cosim.run\n"
+            "from cosim.run import run_on\n"
+            "print(callable(cosim.run) and cosim.run.__module__, cosim.RunResult.__name__)\n"
+            "print(cosim.run is __import__('cosim.run', fromlist=['x']).run)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=env, cwd=tmp_path, check=True)
+    assert done.stdout.split("\n")[:3] == ["[]", "cosim.run RunResult", "True"]
