@@ -29,6 +29,7 @@ stops, and exit when the request socket closes (also when the run's process is k
 
 from __future__ import annotations
 
+import gc
 import io
 import json
 import os
@@ -233,6 +234,8 @@ def serve(requests: socket.socket, replies: socket.socket, workers: int = 1) -> 
 
     fig, _, _ = plots._run_canvas()  # matplotlib imported and the figure made
     fig.canvas.draw()  # and drawn once: the fonts are loaded before the first request
+    gc.freeze()  # as the command does once it has imported what it needs (cosim.__main__)
+    gc.enable()
     others = []
     for _ in range(workers - 1):
         pid = os.fork()
