@@ -100,7 +100,7 @@ class FigureProcess:
     def draw(self, result, paths: dict[str, Path]) -> dict[str, OSError]:
         """Each figure of `paths` written to its path, by the helper or, those it did not
         draw, here. Returns the OSError of each figure that could not be written."""
-        from cosim.plots import run_figure, save_run_figure
+        from cosim.plots import save_run_figures
 
         pending, errors = dict(paths), {}
         if self.running:
@@ -116,12 +116,7 @@ class FigureProcess:
                     del pending[name]
             if pending:  # it failed otherwise: no longer trusted, drawn here
                 self.close(at_once=True)
-        for name, path in pending.items():
-            try:
-                save_run_figure(run_figure(result, name), path)
-            except OSError as e:
-                errors[name] = e
-        return errors
+        return errors | save_run_figures(result, pending)
 
     def close(self, at_once: bool = False) -> None:
         """Stop the helper's workers and free what they were given. Idle workers end by

@@ -49,7 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.errors import ConfigError, OutputError
-from cosim.plots import RUN_FIGURE_NAMES
+from cosim.plots import RUN_FIGURE_NAMES, save_run_figures
 
 RUN_FILES = ("result.csv", "summary.json", *RUN_FIGURE_NAMES)
 _CLAIM_ATTEMPTS = 3  # a folder given up under a claim is made again; more is a fight
@@ -366,19 +366,7 @@ def _write_figures(result, folder: RunFolder) -> Callable[[dict[str, Path]], dic
     """The run's figures into their temporaries: by the folder's figure process, else here."""
     if folder.figures is not None:
         return lambda temps: folder.figures.draw(result, temps)
-
-    def draw_here(temps: dict[str, Path]) -> dict[str, OSError]:
-        from cosim.plots import run_figure, save_run_figure
-
-        errors = {}
-        for name, tmp in temps.items():
-            try:
-                save_run_figure(run_figure(result, name), tmp)
-            except OSError as e:
-                errors[name] = e
-        return errors
-
-    return draw_here
+    return lambda temps: save_run_figures(result, temps)
 
 
 def write_run(result, out: str | os.PathLike | RunFolder, plot: bool = True) -> list[Path]:
