@@ -216,7 +216,7 @@ def _run(args: argparse.Namespace) -> int:
     write_error: OutputError | None = None
     interrupted_writing = False
     # claimed before simulating: a folder in use or unwritable fails now, not after the run
-    with RunFolder(out, figures_ahead=not args.no_plot) as folder:
+    with RunFolder(out, figures_ahead=not args.no_plot, csv_ahead=args.system is None) as folder:
         progress = terminal_progress(args.start, args.stop, args.step)
         try:
             result = export_cli.run_system(args, progress) if args.system else run(
@@ -228,7 +228,7 @@ def _run(args: argparse.Namespace) -> int:
                          scenario_options=_scenario_options(args), isolate=args.isolate,
                          timeout_s=args.timeout, record_every=args.record_every,
                          event_tol_s=args.event_tol, integrator=args.integrator,
-                         progress=progress, coupling=args.coupling)
+                         progress=progress, coupling=args.coupling, rows=folder.rows)
             if progress is not None:
                 progress.note(f"writing {out}/ ...")
             try:

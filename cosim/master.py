@@ -90,6 +90,7 @@ def simulate(
     start_s: float, stop_s: float, step_s: float, plant_parameters: dict | None = None,
     record_every: int = 1, operating_point: OperatingPoint | None = None,
     progress: Callable[[int], None] | None = None, coupling: str = "gauss-seidel",
+    rows: Callable[[np.ndarray], None] | None = None,
 ) -> Trajectory:
     """Run the closed loop; an FMU failure stops the run but keeps every row reached.
 
@@ -102,6 +103,12 @@ def simulate(
 
     coupling: "gauss-seidel" (the controller answers the outputs of this communication point)
     or "jacobi" (it answers those of the last one: one step of delay); see cosim.coupling.
+
+    rows: called with each block of recorded rows (a view of the recording) once they are
+    final, in order, right after the chunk that completes them (never inside a step) and once
+    more for the last ones however the loop ends, so that the blocks together are exactly the
+    returned Trajectory.data (cosim.csv_process formats result.csv from them while the loop
+    runs). Each row is offered once: a block whose call was interrupted is not offered again.
     """
     record_every = check("record_every", record_every)
     controller = _coupled(controller, check("coupling", coupling))
@@ -145,6 +152,9 @@ def simulate(
         first = -(-done // record_every) * record_every
         kept = slice(first // record_every, (reached - 1) // record_every + 1)
         data[kept, _BUFFERED_AT] = buffer[first - k0:reached - k0:record_every]
+        # the columns that follow from recorded ones, per chunk (the same doubles as per step)
+        data[kept, _COL["voltage"]] = voltage_V + data[kept, _COL["u_coil"]]
+        data[kept, _COL["gap_dev"]] = data[kept, _COL["gap"]] - gap_m
         fed = slice(done - k0, reached - k0)
         # every signal of these steps, by its recording column, for any metric (views: the
         # buffer's columns and the chunk's scenario samples behind rail_at and mass_at)
@@ -152,6 +162,16 @@ def simulate(
         signals.update(time=start_s + step_s * np.arange(done, reached, dtype=float),
                        rail_velocity=rail_at.obj[fed], mass=mass_at.obj[fed])
         stream.update(Stretch.of(signals, op))
+
+    offered = 0  # rows given to `rows` so far
+
+    def offer() -> None:
+        """The rows that the flushes so far completed and `rows` has not had, to `rows`."""
+        nonlocal offered
+        final = (stream.steps - 1) // record_every + 1 if stream.steps else 0
+        if rows is not None and final > offered:
+            block, offered = data[offered:final], final
+            rows(block)
 
     n_hat = controller.n_estimates
     controller.reset()
@@ -196,6 +216,7 @@ def simulate(
                 start_s + step_s * k, step_s, voltage_V + u, rail_at[j], mass_at[j])
             if reached == k1:
                 flush(k0, k1)
+                offer()
                 k0, (k1, rail_at, mass_at) = k1, chunk(k1)
                 if progress is not None:
                     progress(k0)
@@ -206,11 +227,9 @@ def simulate(
         status, message = "interrupted", (
             f"interrupted by the user after t = {start_s + step_s * max(reached - 1, 0):.6g} s")
     flush(k0, reached)
-    rows = (reached - 1) // record_every + 1 if reached else 0
-    # columns that follow from recorded ones, computed once (the same doubles as per step)
-    data[:rows, _COL["voltage"]] = voltage_V + data[:rows, _COL["u_coil"]]
-    data[:rows, _COL["gap_dev"]] = data[:rows, _COL["gap"]] - gap_m
-    return Trajectory(data=data[:rows], status=status, message=message,
+    offer()
+    kept = (reached - 1) // record_every + 1 if reached else 0
+    return Trajectory(data=data[:kept], status=status, message=message,
                       limited_steps=controller.limited_steps, steps=reached,
                       metrics=stream.result())
 

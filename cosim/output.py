@@ -45,6 +45,7 @@ import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
@@ -94,6 +95,11 @@ class RunFolder:
     figures_ahead: once claimed, start the process that will draw the run's figures
     (cosim.figure_process), so that it imports matplotlib while the run simulates.
 
+    csv_ahead: once claimed, stage result.csv's temporary and start the process that formats
+    it while the run simulates (cosim.csv_process); `rows` is then the sink to pass to
+    `cosim.run(..., rows=...)`, and write_run takes that file if it is the run's (else writes
+    result.csv itself, as without it).
+
     A run that never started writing (its plant would not open, say) leaves no trace: the
     folders the claim created are removed again, its lock file with them; a folder that was
     there before stays, as it was. The lock file is removed while still locked, so another
@@ -101,11 +107,15 @@ class RunFolder:
     folder's lock file, and claims the folder afresh rather than write into one about to go.
     """
 
-    def __init__(self, path: str | os.PathLike, figures_ahead: bool = False) -> None:
+    def __init__(self, path: str | os.PathLike, figures_ahead: bool = False,
+                 csv_ahead: bool = False) -> None:
         self.path = Path(path)
         self._lock: int | None = None
         self._figures_ahead = figures_ahead
         self.figures = None  # the FigureProcess, while claimed with figures_ahead
+        self._csv_ahead = csv_ahead
+        self._csv = None  # the CsvProcess, while claimed with csv_ahead and not yet taken
+        self._csv_tmp: Path | None = None  # its file, until renamed into place
         self._created: list[Path] = []  # the folders the claim made, deepest first
         self._staged = False  # whether the run began writing its files
 
@@ -148,6 +158,47 @@ class RunFolder:
             from cosim.figure_process import FigureProcess
 
             self.figures = FigureProcess()
+        if self._csv_ahead:
+            self._start_csv()
+
+    @property
+    def rows(self) -> Callable[[np.ndarray], None] | None:
+        """The sink of the run's rows (cosim.master.simulate's `rows`) that formats result.csv
+        ahead, or None without a helper."""
+        return self._csv.feed if self._csv is not None else None
+
+    def _start_csv(self) -> None:
+        from cosim.csv_process import CsvProcess
+        from cosim.master import COLUMNS
+
+        tmp = self._temporary("result.csv")
+        helper = CsvProcess(tmp, COLUMNS)
+        if helper.running:
+            self._csv, self._csv_tmp = helper, tmp
+        else:
+            tmp.unlink(missing_ok=True)
+
+    def stage_result_csv(self, result) -> Path:
+        """result.csv of `result` staged as `stage` does: the helper's file if it is that of
+        the run's trajectory, else written here (the helper stopped and its file removed)."""
+        helper, self._csv = self._csv, None
+        if helper is not None:
+            self._staged = True
+            traj = result.trajectory
+            try:
+                if helper.finish(traj.columns, traj.data):
+                    tmp, self._csv_tmp = self._csv_tmp, None  # staged: write_run's now
+                    return tmp
+            except BaseException:  # its OSError is the run's own; a Ctrl-C while it finished
+                self._remove_csv_tmp()
+                raise
+            self._remove_csv_tmp()
+        return self.stage("result.csv", _write_csv(result))
+
+    def _remove_csv_tmp(self) -> None:
+        tmp, self._csv_tmp = self._csv_tmp, None
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
 
     def _locked(self) -> int | None:
         """Make the folder and lock its lock file: the descriptor, or None if the file was
@@ -187,7 +238,11 @@ class RunFolder:
         if self.figures is not None:
             self.figures.close()
             self.figures = None
+        if self._csv is not None:
+            self._csv.close()
+            self._csv = None
         if self._lock is not None:
+            self._remove_csv_tmp()  # a helper's file never staged (write_run not reached)
             if self._created and not self._staged:  # nothing of the run's: leave no trace
                 (self.path / LOCK_NAME).unlink(missing_ok=True)  # still locked: see above
                 self._remove_created()
@@ -315,10 +370,27 @@ def write_result_csv(path: str | os.PathLike, columns: Sequence[str], data: np.n
     data = np.asarray(data, dtype=np.float64)
     if data.ndim != 2 or data.shape[1] != len(columns):
         raise ValueError(f"data of shape {data.shape} for {len(columns)} columns")
-    with open(path, "w", newline="\n") as f:
+    with open_result_csv(path, columns) as f:
+        write_csv_rows(f, data)
+
+
+def open_result_csv(path: str | os.PathLike, columns: Sequence[str]) -> TextIO:
+    """result.csv opened for its rows (write_csv_rows), its header written."""
+    f = open(path, "w", newline="\n")
+    try:
         f.write(",".join(f'"{c}"' for c in columns) + "\n")
-        for start in range(0, len(data), CSV_CHUNK_ROWS):
-            f.write(_csv_rows(data[start:start + CSV_CHUNK_ROWS]))
+    except BaseException:
+        f.close()
+        raise
+    return f
+
+
+def write_csv_rows(f: TextIO, data: np.ndarray) -> None:
+    """Rows of float64 after those already in `f`: one line each, as write_result_csv has them
+    (a value's text does not depend on the rows around it, so rows written in blocks, as
+    cosim.csv_process does, are the same text as all rows at once)."""
+    for start in range(0, len(data), CSV_CHUNK_ROWS):
+        f.write(_csv_rows(data[start:start + CSV_CHUNK_ROWS]))
 
 
 def _csv_rows(chunk: np.ndarray) -> str:
@@ -368,10 +440,9 @@ def write_run(result, out: str | os.PathLike | RunFolder, plot: bool = True) -> 
     interrupted = False
     try:
         for name in planned:
-            writer = (_write_csv(result) if name == "result.csv"
-                      else _write_figure(result, name, out))
             try:
-                staged[name] = out.stage(name, writer)
+                staged[name] = (out.stage_result_csv(result) if name == "result.csv"
+                                else out.stage(name, _write_figure(result, name, out)))
             except OSError as e:
                 missing[name] = describe_os_error(out.path / name, e)
     except KeyboardInterrupt:
