@@ -118,7 +118,7 @@ def test_kill_9_of_a_run_leaves_no_process_and_the_next_run_no_folder(tmp_path, 
     _wait_for(lambda: any(tmp.glob(f"{extracted}/modelDescription.xml")),
               "the plant to load the FMU")
     children = _children(p.pid)
-    assert bool(children) == isolate
+    assert len(children) == 1 + isolate  # the CSV helper (cosim.csv_process), the plant process
     p.kill()
     p.wait()
     p.stderr.close()
