@@ -117,6 +117,8 @@ class CsvProcess:
             block = np.ascontiguousarray(block, dtype=np.float64)
             if block.ndim != 2 or block.shape[1] != len(self.columns):
                 raise ValueError(f"rows of shape {block.shape} for {len(self.columns)} columns")
+            if not len(block):
+                return
             self._send(_COUNT.pack(len(block)))
             self._send(memoryview(block).cast("B"))
         except BaseException as e:  # a Ctrl-C half-way leaves a part block in the pipe

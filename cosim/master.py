@@ -10,7 +10,8 @@ twice the bare FMI calls (benchmarks/bench_master.py). Steps are stored in a buf
 chunk (CHUNK_STEPS); once per chunk, vectorised, they feed the metrics
 (cosim.metrics.MetricsStream: every signal of every step, in constant memory) and the kept
 rows are copied into the recording, so that `record_every` thins the file and never a metric,
-and memory is the recording plus a constant.
+and memory is the recording plus a constant; the rows are then final, and a caller's `rows`
+gets them (cosim.csv_process formats result.csv from them meanwhile, on another core).
 """
 
 from __future__ import annotations
@@ -109,6 +110,7 @@ def simulate(
     more for the last ones however the loop ends, so that the blocks together are exactly the
     returned Trajectory.data (cosim.csv_process formats result.csv from them while the loop
     runs). Each row is offered once: a block whose call was interrupted is not offered again.
+    A Ctrl-C inside it stops the run as one in the loop does; it should raise nothing else.
     """
     record_every = check("record_every", record_every)
     controller = _coupled(controller, check("coupling", coupling))

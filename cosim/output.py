@@ -23,7 +23,10 @@ it never mixes two runs, and summary.json never names a file that is not there:
 How: each file is first written to a temporary `.NAME.XXXXXXXX.tmp` in the folder (the slow part:
 the CSV) while the previous run's files stay as they are. Then, with Ctrl-C held back for those
 few milliseconds, every file of the previous run is removed, the new ones are renamed into place
-(a rename within a folder is atomic) and summary.json is written last.
+(a rename within a folder is atomic) and summary.json is written last. With `csv_ahead`, the
+CSV's temporary is staged when the folder is claimed and written while the run simulates, by a
+helper process fed the rows as they are made (cosim.csv_process); it is taken only if it holds
+exactly the run's rows, else result.csv is written here as without it.
 
 The folder is locked (`fcntl.flock` on `.maglev-cosim.lock` in it) from before the simulation to
 the last file. The kernel releases the lock when the process ends, however it ends, so a killed

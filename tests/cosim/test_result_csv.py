@@ -5,7 +5,7 @@ import pytest
 from fmpy.util import read_csv, write_csv
 
 from cosim import run
-from cosim.output import CSV_CHUNK_ROWS, write_result_csv
+from cosim.output import CSV_CHUNK_ROWS, open_result_csv, write_csv_rows, write_result_csv
 
 # values whose text a formatter gets wrong first: signed zero, non-finite, the switch between
 # positional and exponent notation (1e-4 / 1e-5, 1e15 / 1e16), the extremes, 17 digits
@@ -92,3 +92,21 @@ def test_repeated_edge_values_are_each_their_own_text(tmp_path):
     assert text == _fmpy_text(tmp_path / "fmpy.csv", columns, data)
     assert {"-0.0", "0.0", "nan", "1e-300", "3.0", "9007199254740994.0"} <= set(
         text.replace("\n", ",").split(","))
+
+
+@pytest.mark.parametrize("block_rows", [1, 7, 4096, CSV_CHUNK_ROWS + 3])
+def test_rows_written_in_blocks_are_the_text_of_all_rows_at_once(block_rows, tmp_path):
+    """What cosim.csv_process relies on: a value's text does not depend on the rows formatted
+    with it, so blocks of any size (here across the writer's chunks, and repeating values
+    within one block but not the next) give write_result_csv's text."""
+    bits = np.random.default_rng(11).integers(0, 2**64, size=(CSV_CHUNK_ROWS + 20, 3),
+                                              dtype=np.uint64)
+    data = bits.view(np.float64)
+    data[: len(data) // 2, 1] = -0.0  # a settled column for half the rows
+    data[:, 0] = np.arange(len(data)) * 1e-3
+    columns = ("time", "a", "b")
+    write_result_csv(tmp_path / "whole.csv", columns, data)
+    with open_result_csv(tmp_path / "blocks.csv", columns) as f:
+        for start in range(0, len(data), block_rows):
+            write_csv_rows(f, data[start:start + block_rows])
+    assert (tmp_path / "blocks.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
