@@ -421,3 +421,34 @@ def test_the_command_writes_the_helpers_file(tmp_path):
     result = run(stop_s=5.0, record_every=3)
     assert (out / "result.csv").read_bytes() == written_here(tmp_path, result.trajectory)
     assert not list(out.glob(".*.tmp"))
+
+
+def test_the_command_stopped_by_ctrl_c_while_the_helper_finishes(tmp_path):
+    """A second Ctrl-C (the first stopped the loop) while result.csv is finished ahead: the
+    helper is stopped, its file removed, and summary.json says result.csv is missing (exit 130,
+    one line), as when the CSV is written here (tests/cosim/test_run_folder.py)."""
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "result.csv").write_text("from an earlier run\n")
+    code = ("import os, signal, sys\n"
+            "from cosim import csv_process\n"
+            "real = csv_process.CsvProcess._reply\n"
+            "def _reply(self):\n"
+            "    print('helper', self._pid, flush=True)\n"
+            "    os.kill(os.getpid(), signal.SIGINT)\n"
+            "    return real(self)\n"
+            "csv_process.CsvProcess._reply = _reply\n"
+            "from cosim.cli import main\n"
+            "sys.exit(main(sys.argv[1:]))\n")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    p = subprocess.run([sys.executable, "-c", code, "run", "--stop", "0.2", "--no-plot",
+                        "--out", str(out)], capture_output=True, text=True, env=env,
+                       timeout=300)
+    assert p.returncode == 130, p.stderr
+    assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    assert "interrupted while writing" in p.stderr
+    assert _gone(int(p.stdout.split()[1]))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["files"] == [] and summary["files_not_written"] == {
+        "result.csv": INTERRUPTED}
+    assert sorted(p.name for p in out.iterdir()) == [LOCK_NAME, "summary.json"]
