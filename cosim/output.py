@@ -174,7 +174,10 @@ class RunFolder:
         from cosim.csv_process import CsvProcess
         from cosim.master import COLUMNS
 
-        tmp = self._temporary("result.csv")
+        try:
+            tmp = self._temporary("result.csv")
+        except OSError:  # no helper: write_run writes it, and says why it cannot
+            return
         helper = CsvProcess(tmp, COLUMNS)
         if helper.running:
             self._csv, self._csv_tmp = helper, tmp

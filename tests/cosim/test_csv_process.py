@@ -201,6 +201,24 @@ def test_a_helper_that_cannot_start_is_written_here(tmp_path, monkeypatch):
     _assert_written_here(out, result, tmp_path)
 
 
+def test_no_temporary_for_the_helper_is_no_helper(tmp_path, monkeypatch):
+    real, refused = RunFolder._temporary, []
+
+    def temporary(self, name):
+        if name == "result.csv" and not refused:
+            refused.append(name)
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(self, name)
+
+    monkeypatch.setattr(RunFolder, "_temporary", temporary)
+    out = tmp_path / "run"
+    with RunFolder(out, csv_ahead=True) as folder:
+        assert refused and folder.rows is None
+        result = run(stop_s=0.2, rows=folder.rows)
+        write_run(result, folder, plot=False)
+    _assert_written_here(out, result, tmp_path)
+
+
 def test_no_helper_but_on_linux(tmp_path, monkeypatch):
     monkeypatch.setattr(sys, "platform", "darwin")
     assert not CsvProcess(tmp_path / "helper.csv", COLUMNS).running
@@ -365,10 +383,11 @@ def test_the_helper_holds_nothing_of_the_runs_but_its_pipes_and_file(tmp_path):
         def files() -> list[str]:
             return [os.readlink(f"/proc/{pid}/fd/{fd}") for fd in os.listdir(f"/proc/{pid}/fd")]
 
+        tmp = os.path.realpath(folder._csv.path)
         # its own file is opened after it closed what it was given: then it is settled
-        _wait_for(lambda: str(folder._csv.path) in files(), "the helper to open its file")
-        held, tmp = files(), str(folder._csv.path)
-    assert str(out / LOCK_NAME) not in held
+        _wait_for(lambda: tmp in files(), "the helper to open its file")
+        held = files()
+    assert os.path.realpath(out / LOCK_NAME) not in held
     assert sorted(f for f in held if not f.startswith("pipe:")) == sorted([os.devnull] * 3
                                                                           + [tmp])
     assert len([f for f in held if f.startswith("pipe:")]) == 2  # its input and its reply
