@@ -45,8 +45,8 @@ import numpy as np
 from cosim.figure_process import _keep_only
 from cosim.output import open_result_csv, write_csv_rows
 
-TIMEOUT_S = 60.0  # one wait for the helper (a full pipe, or its last reply): far beyond any
-ROW_TIMEOUT_S = 50e-6  # ... plus, for the last reply, this per row (~25x formatting a row)
+TIMEOUT_S = 60.0  # one wait for the helper (a full pipe, its last reply): a helper that works
+ROW_TIMEOUT_S = 50e-6  # answers in ms; and for the last reply this per row (~20x formatting one)
 PIPE_BYTES = 1 << 20  # the pipe holds ~2.5 blocks of 4096 rows: a block is written at once
 QUEUED_BLOCKS = 64  # blocks read ahead of the formatting (of 4096 rows: 25 MB)
 _COUNT = struct.Struct("<q")
