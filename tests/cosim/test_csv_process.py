@@ -163,14 +163,15 @@ def test_a_helper_for_other_columns_is_not_taken(tmp_path):
 
 # -- a helper that cannot start, dies, hangs or fails: written in the run's process -----------
 
-def _run_into_folder(out: Path, rows_through=None, **kwargs):
-    """A run written to `out` with the helper; rows_through(folder, block) replaces its feed."""
+def _run_into_folder(out: Path, rows_through=None):
+    """10 s of a run written to `out` with the helper; rows_through(folder, feed, block), if
+    given, is called for each block instead of the helper's feed."""
     with RunFolder(out, csv_ahead=True) as folder:
         sink = folder.rows
         if rows_through is not None and sink is not None:
             def sink(block, feed=folder.rows):
                 rows_through(folder, feed, block)
-        result = run(stop_s=10.0, rows=sink, **kwargs)
+        result = run(stop_s=10.0, rows=sink)
         write_run(result, folder, plot=False)
     return result
 
