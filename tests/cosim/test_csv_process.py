@@ -368,9 +368,16 @@ def test_ctrl_c_while_the_helper_finishes_stops_it_and_says_so(tmp_path, monkeyp
 
 # -- the helper's own conduct ---------------------------------------------------------------
 
+def _opened(pid: int, path: Path) -> bool:
+    """Whether the helper has its file open: it ignores Ctrl-C and holds only what it keeps."""
+    return os.path.realpath(path) in [os.readlink(f"/proc/{pid}/fd/{fd}")
+                                      for fd in os.listdir(f"/proc/{pid}/fd")]
+
+
 def test_the_helper_ignores_ctrl_c(tmp_path):
     helper, pid = _helper(tmp_path)
     traj = run(stop_s=0.2, rows=helper.feed).trajectory
+    _wait_for(lambda: _opened(pid, helper.path), "the helper to open its file")
     os.kill(pid, signal.SIGINT)
     assert helper.finish(traj.columns, traj.data)
     assert (tmp_path / "helper.csv").read_bytes() == written_here(tmp_path, traj)
@@ -381,13 +388,10 @@ def test_the_helper_holds_nothing_of_the_runs_but_its_pipes_and_file(tmp_path):
     with RunFolder(out, csv_ahead=True) as folder:
         pid = folder._csv._pid
 
-        def files() -> list[str]:
-            return [os.readlink(f"/proc/{pid}/fd/{fd}") for fd in os.listdir(f"/proc/{pid}/fd")]
-
-        tmp = os.path.realpath(folder._csv.path)
         # its own file is opened after it closed what it was given: then it is settled
-        _wait_for(lambda: tmp in files(), "the helper to open its file")
-        held = files()
+        _wait_for(lambda: _opened(pid, folder._csv.path), "the helper to open its file")
+        tmp = os.path.realpath(folder._csv.path)
+        held = [os.readlink(f"/proc/{pid}/fd/{fd}") for fd in os.listdir(f"/proc/{pid}/fd")]
     assert os.path.realpath(out / LOCK_NAME) not in held
     assert sorted(f for f in held if not f.startswith("pipe:")) == sorted([os.devnull] * 3
                                                                           + [tmp])
