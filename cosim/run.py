@@ -13,6 +13,7 @@ from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -30,11 +31,13 @@ from cosim.master import Trajectory, grid_size, simulate
 from cosim.metrics import table_ii_checks, table_ii_limits
 from cosim.options import DEFAULTS, check_options
 from cosim.plant import FmuPlant
-from cosim.plant.map import PlantMap, load_plant_map
 from cosim.plant.model_exchange import EVENT_TOL_S
 from cosim.plant.roles import OperatingPoint, PlantInterface, own_plant_interface
 from cosim.scenarios import make_scenario
 from fmu.parameters import PAPER, PlantParameters
+
+if TYPE_CHECKING:  # a plant map is read only by a mapped run: cosim.plant.map is loaded then
+    from cosim.plant.map import PlantMap
 
 
 @dataclass
@@ -289,6 +292,7 @@ def _prepared_map(plant_map: str | Path, plant: str | Path | None, interface: st
     import warnings
 
     from cosim.errors import PlantError
+    from cosim.plant.map import load_plant_map
     from cosim.plant.preflight import PlantMapWarning, preflight
 
     pm = load_plant_map(plant_map, fmu=plant)
