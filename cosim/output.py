@@ -158,12 +158,16 @@ class RunFolder:
         except BaseException:
             self.release()
             raise
-        if self._figures_ahead and self.figures is None:
-            from cosim.figure_process import FigureProcess
+        try:
+            if self._figures_ahead and self.figures is None:
+                from cosim.figure_process import FigureProcess
 
-            self.figures = FigureProcess()
-        if self._csv_ahead:
-            self._start_csv()
+                self.figures = FigureProcess()
+            if self._csv_ahead:
+                self._start_csv()
+        except BaseException:  # a Ctrl-C as a helper starts: released, as if never claimed
+            self.release()
+            raise
 
     @property
     def rows(self) -> Callable[[np.ndarray], None] | None:
@@ -176,14 +180,14 @@ class RunFolder:
         from cosim.master import COLUMNS
 
         try:
-            tmp = self._temporary("result.csv")
+            self._csv_tmp = self._temporary("result.csv")  # release() removes it from now on
         except OSError:  # no helper: write_run writes it, and says why it cannot
             return
-        helper = CsvProcess(tmp, COLUMNS)
+        helper = CsvProcess(self._csv_tmp, COLUMNS)
         if helper.running:
-            self._csv, self._csv_tmp = helper, tmp
+            self._csv = helper
         else:
-            tmp.unlink(missing_ok=True)
+            self._remove_csv_tmp()
 
     def stage_result_csv(self, result) -> Path:
         """result.csv of `result` staged as `stage` does: the helper's file if it is that of

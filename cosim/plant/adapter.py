@@ -117,9 +117,9 @@ class FmuPlant:
                    ("me", True): FMU2Model, ("me", False): FMU3Model}[(kind, is2)]
             self.fmu = cls(**args)
             self._instantiate(is2)
-        except Exception as e:
+        except BaseException as e:  # a Ctrl-C too: the extracted files go, whatever stops it
             shutil.rmtree(self._unzipdir, ignore_errors=True)
-            if isinstance(e, PlantError):
+            if isinstance(e, PlantError) or not isinstance(e, Exception):
                 raise
             raise PlantError(load_error_message(self.path, self._unzipdir, md, kind, e,
                                                 self.log.tail())) from e
