@@ -12,18 +12,31 @@ imports are loaded:
 - Figures: a `run` that will draw figures forks its figure helper first, before numpy is
   imported (cosim.figure_process), judged from the arguments as given; if the command line
   then says otherwise (an abbreviated --no-plot, an error), the helper is stopped unused.
+- Ctrl-C while the command line is imported (a second or so of start-up) is held back until
+  the imports are done and then ends the command as one during its work would: a line on
+  stderr, exit status 130. Let through, the KeyboardInterrupt would stop some module half
+  way through its import, shown as a traceback, or as an ImportError (numpy turns it into one).
 """
 
 from __future__ import annotations
 
 import gc
+import signal
 import sys
+
+INTERRUPTED_STATUS = 130  # as cosim.cli returns for a Ctrl-C (128 + SIGINT)
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     gc.disable()
     figures = None
+    pending: list[int] = []
+    try:
+        previous = signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
+        held = True
+    except ValueError:  # not the main thread, which alone receives signals
+        held = False
     try:
         if argv[:1] == ["run"] and not {"--no-plot", "-h", "--help"} & set(argv):
             from cosim.figure_process import FigureProcess
@@ -35,8 +48,15 @@ def main(argv: list[str] | None = None) -> int:
             figures.close()
         raise
     finally:
+        if held:
+            signal.signal(signal.SIGINT, previous)
         gc.freeze()
         gc.enable()
+    if pending:
+        if figures is not None:
+            figures.close()
+        print("maglev-cosim: interrupted", file=sys.stderr)
+        return INTERRUPTED_STATUS
     try:
         return command(argv, figures=figures)
     finally:
