@@ -25,6 +25,13 @@ in a memfd whose descriptor travels with each request (SCM_RIGHTS), so no file i
 whatever happens to either process. The workers ignore Ctrl-C (a first one stops the
 simulation, and its figures are still drawn), are a process group of their own that `close`
 stops, and exit when the request socket closes (also when the run's process is killed).
+A worker that dies (kill -9, the OOM killer) takes the figure it was drawing with it, and the
+others hold the reply socket open, so that no end of it would be seen: the first worker, the
+others' parent, watches them (pidfds) and ends when one does, and the run's process watches
+the first, so a lost figure is drawn here at once rather than after TIMEOUT_S. The first
+worker ignores SIGCHLD, so that the kernel reaps the others as they end, also when `close`
+kills them while it is busy (it is killed last; killed together, an other that outlived it
+would be left to init as a zombie).
 """
 
 from __future__ import annotations
@@ -63,6 +70,7 @@ class FigureProcess:
         self._requests: socket.socket | None = None
         self._replies: socket.socket | None = None
         self._series: int | None = None  # the memfd of the series, once sent
+        self._ended: int | None = None  # a pidfd of the first worker: readable once it ends
         if not sys.platform.startswith("linux"):
             return
         try:
@@ -96,6 +104,10 @@ class FigureProcess:
         self._pid = pid
         their_requests.close()
         their_replies.close()
+        try:
+            self._ended = os.pidfd_open(pid)
+        except OSError:  # a kernel before 5.3: a worker's death is seen after TIMEOUT_S
+            pass
 
     def draw(self, result, paths: dict[str, Path]) -> dict[str, OSError]:
         """Each figure of `paths` written to its path, by the helper or, those it did not
@@ -123,22 +135,26 @@ class FigureProcess:
         themselves once their requests close, the first reaping the others (it is their
         parent); any still busy after GRACE_S, or all at once, are killed."""
         pid, self._pid = self._pid, None
-        if pid is not None:
-            if not at_once:
-                self._requests.shutdown(socket.SHUT_RDWR)
-            if at_once or not _ended_within(pid, GRACE_S):
+        try:
+            if pid is not None:
+                ended = False
                 try:
-                    os.killpg(pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-            os.waitpid(pid, 0)
-        for channel in (self._requests, self._replies):
-            if channel is not None:
-                channel.close()
-        self._requests = self._replies = None
-        if self._series is not None:
-            os.close(self._series)
-            self._series = None
+                    if not at_once:
+                        self._requests.shutdown(socket.SHUT_RDWR)
+                        ended = _ended_within(self._ended, GRACE_S)
+                finally:  # also on a Ctrl-C while waiting: no worker is left running
+                    if not ended:
+                        _kill_workers(pid)
+                    os.waitpid(pid, 0)
+        finally:
+            for channel in (self._requests, self._replies):
+                if channel is not None:
+                    channel.close()
+            self._requests = self._replies = None
+            for fd in (self._series, self._ended):
+                if fd is not None:
+                    os.close(fd)
+            self._series = self._ended = None
 
     def _ask(self, result, paths: dict[str, Path]) -> dict[str, dict]:
         """The helper's reply for each figure it answered within TIMEOUT_S of the last."""
@@ -153,9 +169,11 @@ class FigureProcess:
             for name, path in paths.items():
                 request = {"figure": name, "path": str(path), "config": config}
                 socket.send_fds(self._requests, [json.dumps(request).encode()], [self._series])
+            watched = [self._replies] + ([self._ended] if self._ended is not None else [])
             while len(replies) < len(paths):
-                ready, _, _ = select.select([self._replies], [], [], TIMEOUT_S)
-                message = self._replies.recv(_MESSAGE_BYTES) if ready else b""
+                ready, _, _ = select.select(watched, [], [], TIMEOUT_S)
+                # a reply sent before the first worker ended is still taken
+                message = self._replies.recv(_MESSAGE_BYTES) if self._replies in ready else b""
                 reply = json.loads(message) if message else None
                 if not isinstance(reply, dict) or reply.get("figure") not in paths:
                     break
@@ -165,16 +183,36 @@ class FigureProcess:
         return replies
 
 
-def _ended_within(pid: int, seconds: float) -> bool:
-    """Whether child `pid` has ended (not yet reaped) within `seconds`."""
+def _ended_within(pidfd: int | None, seconds: float) -> bool:
+    """Whether the process of `pidfd` has ended within `seconds` (False without a pidfd)."""
+    return pidfd is not None and bool(select.select([pidfd], [], [], seconds)[0])
+
+
+def _kill_workers(pid: int) -> None:
+    """Kill the helper's workers, `pid` (the first) last: its children (the other workers) end
+    while it lives and ignores SIGCHLD, so the kernel reaps them, and then the whole group (also
+    an other it was forking meanwhile); the caller reaps `pid`."""
     try:
-        handle = os.pidfd_open(pid)
-    except OSError:  # a kernel before 5.3: no waiting, killed at once
-        return False
+        others = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:  # it has ended (a zombie): the group is killed as it is
+        others = []
+    handles = []
+    for other in map(int, others):
+        try:
+            handles.append(os.pidfd_open(other))
+            signal.pidfd_send_signal(handles[-1], signal.SIGKILL)
+        except OSError:  # ended already (or no pidfds: the group is killed as it is)
+            pass
     try:
-        return bool(select.select([handle], [], [], seconds)[0])
+        for handle in handles:
+            select.select([handle], [], [], GRACE_S)
     finally:
-        os.close(handle)
+        for handle in handles:
+            os.close(handle)
+        try:
+            os.killpg(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
 
 
 def _series_memfd(result) -> int:
@@ -231,17 +269,29 @@ def serve(requests: socket.socket, replies: socket.socket, workers: int = 1) -> 
     fig.canvas.draw()  # and drawn once: the fonts are loaded before the first request
     gc.freeze()  # as the command does once it has imported what it needs (cosim.__main__)
     gc.enable()
+    signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # the others reaped as they end (see above)
     others = []
     for _ in range(workers - 1):
         pid = os.fork()
         if pid == 0:
+            signal.signal(signal.SIGCHLD, signal.SIG_DFL)
             others = []
             break
-        others.append(pid)
+        try:
+            others.append(os.pidfd_open(pid))
+        except OSError:  # a kernel before 5.3: its death is seen by the run after TIMEOUT_S
+            pass
     loaded: tuple[tuple[int, int], dict] | None = None  # the series last read, by its file
     while True:
         try:
-            message, fds, _, _ = socket.recv_fds(requests, _MESSAGE_BYTES, 1)
+            ready, _, _ = select.select([requests, *others], [], [])
+            if ready != [requests]:  # an other worker ended: the figure it drew is lost
+                break
+            # another worker may have taken the request meanwhile: then wait again
+            message, fds, _, _ = socket.recv_fds(requests, _MESSAGE_BYTES, 1,
+                                                 socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            continue
         except OSError:
             break
         if not message:
@@ -270,5 +320,5 @@ def serve(requests: socket.socket, replies: socket.socket, workers: int = 1) -> 
             for fd in fds:
                 os.close(fd)
         replies.send(json.dumps(reply).encode())
-    for pid in others:  # the first worker outlives the others: reaping it reaps them all
-        os.waitpid(pid, 0)
+    for handle in others:  # the first worker outlives the others: reaping it reaps them all
+        select.select([handle], [], [])

@@ -4,6 +4,7 @@ killed outright. Each case ends with one line (no traceback), in time, and with 
 the run's left behind."""
 
 import os
+import signal
 import subprocess
 import sys
 import textwrap
@@ -56,3 +57,126 @@ def test_ctrl_c_while_the_command_is_imported_is_one_line(module, tmp_path, fmus
     assert (p.returncode, stdout, stderr) == (130, "", "maglev-cosim: interrupted\n")
     assert _session(p.pid) == []  # the figure helper, forked before the imports, is gone
     assert not out.exists()  # nothing was simulated
+
+
+@pytest.fixture(scope="module")
+def result():
+    from cosim import run
+
+    return run(stop_s=0.2)
+
+
+@pytest.fixture(scope="module")
+def drawn_here(result, tmp_path_factory) -> dict[str, bytes]:
+    from cosim.plots import RUN_FIGURE_NAMES, run_figure, save_run_figure
+
+    folder = tmp_path_factory.mktemp("here")
+    for name in RUN_FIGURE_NAMES:
+        save_run_figure(run_figure(result, name), folder / name)
+    return {name: (folder / name).read_bytes() for name in RUN_FIGURE_NAMES}
+
+
+def _state(pid: int) -> str:
+    """A process's state letter ('Z' for a zombie), or '' once it is reaped."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return ""
+    return stat[stat.rfind(")") + 2]
+
+
+def _ended(pid: int) -> None:
+    """Block until `pid` no longer runs (a zombie, or reaped)."""
+    while _state(pid) not in ("", "Z"):
+        os.sched_yield()
+
+
+def _first_worker_dies(save, test_pid):
+    """In the helper: the first worker kills itself at its request; the other worker draws
+    its own only once the first is dead, so each takes one and the first's is lost."""
+    def patched(drawn, path):
+        if os.getpid() != test_pid:
+            if os.getppid() == test_pid:  # the first worker
+                os.kill(os.getpid(), signal.SIGKILL)
+            _ended(os.getpgrp())  # the workers' group is the first one's
+        save(drawn, path)
+    return patched
+
+
+def _other_worker_dies(save, test_pid):
+    """In the helper: the other worker kills itself at its request; the first draws its own
+    only once the other is dead."""
+    def patched(drawn, path):
+        if os.getpid() != test_pid:
+            if os.getppid() != test_pid:  # the other worker
+                os.kill(os.getpid(), signal.SIGKILL)
+            me = os.getpid()
+            for child in Path(f"/proc/{me}/task/{me}/children").read_text().split():
+                _ended(int(child))
+        save(drawn, path)
+    return patched
+
+
+@pytest.mark.parametrize("dies", [_first_worker_dies, _other_worker_dies],
+                         ids=["the first", "the other"])
+def test_a_worker_killed_while_drawing_is_drawn_here_at_once(dies, result, drawn_here, tmp_path,
+                                                             monkeypatch):
+    """The figure a killed worker was drawing is drawn here once it is dead, not after
+    TIMEOUT_S: the other worker holds the reply socket open, so only a watch on the workers
+    sees it (the TIMEOUT_S here is one the test would never wait for)."""
+    import threading
+
+    from cosim import figure_process, plots
+    from cosim.figure_process import FigureProcess
+    from cosim.plots import RUN_FIGURE_NAMES
+
+    monkeypatch.setattr(figure_process, "_workers", lambda: 2)
+    monkeypatch.setattr(figure_process, "TIMEOUT_S", 3600.0)
+    # forked with the workers (the test's own drawing here afterwards only saves)
+    monkeypatch.setattr(plots, "save_run_figure", dies(plots.save_run_figure, os.getpid()))
+    helper = FigureProcess()
+    pid = helper._pid
+    paths = {name: tmp_path / name for name in RUN_FIGURE_NAMES}
+    done: list = []
+    drawing = threading.Thread(target=lambda: done.append(helper.draw(result, paths)),
+                               daemon=True)
+    drawing.start()
+    drawing.join(120)  # not a measurement: only ends a test that would otherwise hang
+    alive = drawing.is_alive()
+    if alive:
+        helper.close(at_once=True)
+    assert not alive, "the run's process waited for the killed worker's figure"
+    assert done == [{}]
+    assert {name: path.read_bytes() for name, path in paths.items()} == drawn_here
+    helper.close()
+    assert _state(pid) == ""  # the first worker reaped
+
+
+# The run's process made a subreaper (prctl PR_SET_CHILD_SUBREAPER), so that a worker left
+# to be reaped by whoever adopts orphans comes to it instead of init, and is seen here.
+_CLOSED_AT_ONCE = textwrap.dedent("""
+    import ctypes, os, sys
+    from pathlib import Path
+
+    assert ctypes.CDLL(None).prctl(36, 1, 0, 0, 0) == 0
+    from cosim import figure_process, run
+    from cosim.plots import RUN_FIGURE_NAMES
+
+    figure_process._workers = lambda: 2
+    helper = figure_process.FigureProcess()
+    assert helper.draw(run(stop_s=0.1), {RUN_FIGURE_NAMES[0]: Path(sys.argv[1])}) == {}
+    first = helper._pid
+    assert len(Path(f"/proc/{first}/task/{first}/children").read_text().split()) == 1
+    helper.close(at_once=True)  # as on a Ctrl-C while it draws
+    try:
+        print("left:", os.waitpid(-1, 0)[0])
+    except ChildProcessError:
+        print("none left")
+""")
+
+
+def test_workers_killed_at_once_leave_no_zombie(tmp_path, fmus):
+    done = subprocess.run([sys.executable, "-c", _CLOSED_AT_ONCE, str(tmp_path / "gap.png")],
+                          env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True,
+                          text=True, timeout=120)
+    assert (done.returncode, done.stdout) == (0, "none left\n"), done.stderr
