@@ -180,3 +180,57 @@ def test_workers_killed_at_once_leave_no_zombie(tmp_path, fmus):
                           env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True,
                           text=True, timeout=120)
     assert (done.returncode, done.stdout) == (0, "none left\n"), done.stderr
+
+
+def _stuck(save, marker: Path, test_pid: int):
+    """In the helper: a worker that never finishes its figure (it says so in `marker`)."""
+    def patched(drawn, path):
+        if os.getpid() != test_pid:
+            marker.touch()
+            signal.pause()
+        save(drawn, path)
+    return patched
+
+
+def test_ctrl_c_while_closing_still_stops_a_busy_worker(result, tmp_path, monkeypatch):
+    """close() gives a busy worker GRACE_S to end; a Ctrl-C in that wait must not leave it
+    running (or unreaped) behind the run."""
+    import json
+    import socket
+    import time
+
+    from cosim import figure_process, plots
+    from cosim.plots import RUN_FIGURE_NAMES
+
+    marker = tmp_path / "drawing"
+    monkeypatch.setattr(figure_process, "_workers", lambda: 1)
+    monkeypatch.setattr(figure_process, "GRACE_S", 3600.0)
+    monkeypatch.setattr(plots, "save_run_figure",
+                        _stuck(plots.save_run_figure, marker, os.getpid()))
+    helper = figure_process.FigureProcess()
+    pid = helper._pid
+    helper._series = figure_process._series_memfd(result)
+    request = {"figure": RUN_FIGURE_NAMES[0], "path": str(tmp_path / "gap.png"),
+               "config": {"controller": "dobc", "scenario": {"name": "track"},
+                          "interface": "cs"}}
+    socket.send_fds(helper._requests, [json.dumps(request).encode()], [helper._series])
+    end = time.monotonic() + 60  # not a measurement: only ends a test that would hang
+    while not marker.exists():
+        assert time.monotonic() < end, "the worker never took the figure"
+        time.sleep(0.02)
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGALRM, interrupt)
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.3)  # a Ctrl-C, inside close's grace wait
+        with pytest.raises(KeyboardInterrupt):
+            helper.close()
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+        if _state(pid) not in ("", "Z"):  # what the old code left: stopped for the next tests
+            os.killpg(pid, signal.SIGKILL)
+    assert _state(pid) == ""  # killed and reaped
+    assert not helper.running and helper._series is None
