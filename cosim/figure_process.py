@@ -86,10 +86,12 @@ class FigureProcess:
         requests, their_requests = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         replies, their_replies = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         self._requests, self._replies = requests, replies
+        parent = os.getpid()
         pid = os.fork()
         if pid == 0:  # the helper: never back into the caller's code, nor its atexit handlers
             code = 1
             try:
+                _end_with(parent)
                 os.setpgid(0, 0)
                 signal.signal(signal.SIGINT, signal.SIG_IGN)
                 _keep_only(their_requests.fileno(), their_replies.fileno())
@@ -243,6 +245,18 @@ class _Series:
         self.trajectory, self.config = trajectory, config
 
 
+def _end_with(parent: int) -> None:
+    """In a forked worker: be killed when `parent` ends (prctl PR_SET_PDEATHSIG), or end now if
+    it has already. A worker waits for requests only once matplotlib is imported (~0.5 s), so
+    without this it would outlive a run killed (kill -9, SIGTERM) while it imports, and the
+    other workers a first one killed (they hold the sockets it would have closed)."""
+    import ctypes
+
+    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # ended before the prctl: no signal will come
+        os._exit(1)
+
+
 def _keep_only(*keep: int) -> None:
     """In a forked helper: every inherited descriptor closed but `keep`, and 0-2 on /dev/null
     (a warning of matplotlib's does not reach the terminal; the run folder's lock is not held)."""
@@ -270,11 +284,12 @@ def serve(requests: socket.socket, replies: socket.socket, workers: int = 1) -> 
     gc.freeze()  # as the command does once it has imported what it needs (cosim.__main__)
     gc.enable()
     signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # the others reaped as they end (see above)
-    others = []
+    first, others = os.getpid(), []
     for _ in range(workers - 1):
         pid = os.fork()
         if pid == 0:
             signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+            _end_with(first)
             others = []
             break
         try:

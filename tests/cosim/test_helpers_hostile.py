@@ -234,3 +234,51 @@ def test_ctrl_c_while_closing_still_stops_a_busy_worker(result, tmp_path, monkey
             os.killpg(pid, signal.SIGKILL)
     assert _state(pid) == ""  # killed and reaped
     assert not helper.running and helper._series is None
+
+
+def _wait_until_ended(pid: int, what: str) -> None:
+    """Poll until `pid` no longer runs (not a measurement: the limit only ends a test that
+    would otherwise hang)."""
+    import time
+
+    end = time.monotonic() + 30
+    while _state(pid) not in ("", "Z"):
+        assert time.monotonic() < end, what
+        time.sleep(0.02)
+
+
+# A run killed outright while its figure helper is not yet reading its requests (it imports
+# matplotlib for ~0.5 s, here for ever)
+_KILLED_WHILE_IMPORTING = textwrap.dedent("""
+    import os, signal
+    from cosim import figure_process
+
+    figure_process.serve = lambda requests, replies, workers: signal.pause()
+    helper = figure_process.FigureProcess()
+    print(helper._pid, flush=True)
+    os.kill(os.getpid(), signal.SIGKILL)
+""")
+
+
+def test_the_helper_ends_with_a_run_killed_before_it_is_ready():
+    done = subprocess.run([sys.executable, "-c", _KILLED_WHILE_IMPORTING],
+                          env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == -signal.SIGKILL, done.stderr
+    _wait_until_ended(int(done.stdout), "the helper outlived the run killed")
+
+
+def test_the_other_worker_ends_with_a_first_one_killed(result, tmp_path, monkeypatch):
+    from cosim import figure_process
+    from cosim.plots import RUN_FIGURE_NAMES
+
+    monkeypatch.setattr(figure_process, "_workers", lambda: 2)
+    helper = figure_process.FigureProcess()
+    try:
+        assert helper.draw(result, {RUN_FIGURE_NAMES[0]: tmp_path / "gap.png"}) == {}
+        first = helper._pid
+        (other,) = map(int, Path(f"/proc/{first}/task/{first}/children").read_text().split())
+        os.kill(first, signal.SIGKILL)
+        _wait_until_ended(other, "the other worker outlived the first, killed")
+    finally:
+        helper.close(at_once=True)
