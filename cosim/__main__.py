@@ -16,6 +16,11 @@ imports are loaded:
   the imports are done and then ends the command as one during its work would: a line on
   stderr, exit status 130. Let through, the KeyboardInterrupt would stop some module half
   way through its import, shown as a traceback, or as an ImportError (numpy turns it into one).
+- SIGTERM (`kill`, `timeout`, a service manager stopping the command) is taken as a Ctrl-C,
+  raised as one, so that it is held back where a Ctrl-C is (cosim.output), the run's helpers
+  and temporaries are cleaned up and the rows reached are written, as for a Ctrl-C; the exit
+  status is then that of a command ended by SIGTERM, 143. Left to its default, it would end the
+  process at once, its temporaries left behind as by kill -9.
 """
 
 from __future__ import annotations
@@ -24,7 +29,8 @@ import gc
 import signal
 import sys
 
-INTERRUPTED_STATUS = 130  # as cosim.cli returns for a Ctrl-C (128 + SIGINT)
+INTERRUPTED_STATUS = 128 + signal.SIGINT  # as cosim.cli returns for a Ctrl-C
+TERMINATED_STATUS = 128 + signal.SIGTERM
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -32,8 +38,15 @@ def main(argv: list[str] | None = None) -> int:
     gc.disable()
     figures = None
     pending: list[int] = []
+    terminated: list[int] = []
+
+    def terminate(signum: int, frame) -> None:
+        terminated.append(signum)
+        signal.raise_signal(signal.SIGINT)
+
     try:
         previous = signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
+        signal.signal(signal.SIGTERM, terminate)
         held = True
     except ValueError:  # not the main thread, which alone receives signals
         held = False
@@ -56,13 +69,16 @@ def main(argv: list[str] | None = None) -> int:
         if figures is not None:
             figures.close()
         print("maglev-cosim: interrupted", file=sys.stderr)
-        return INTERRUPTED_STATUS
+        return TERMINATED_STATUS if terminated else INTERRUPTED_STATUS
     try:
-        return command(argv, figures=figures)
+        status = command(argv, figures=figures)
+    except KeyboardInterrupt:  # in the instant after the command's own handling of one
+        status = INTERRUPTED_STATUS
     finally:
         if figures is not None:
             figures.close()
         gc.freeze()
+    return TERMINATED_STATUS if terminated else status
 
 
 if __name__ == "__main__":

@@ -98,6 +98,7 @@ class CsvProcess:
             code = 1
             try:
                 signal.signal(signal.SIGINT, signal.SIG_IGN)
+                signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the command's (cosim.__main__)
                 _keep_only(rows_r, replies_w)
                 serve(rows_r, replies_w, self.path, self.columns)
                 code = 0

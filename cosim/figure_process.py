@@ -94,6 +94,7 @@ class FigureProcess:
                 _end_with(parent)
                 os.setpgid(0, 0)
                 signal.signal(signal.SIGINT, signal.SIG_IGN)
+                signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the command's (cosim.__main__)
                 _keep_only(their_requests.fileno(), their_replies.fileno())
                 serve(their_requests, their_replies, _workers())
                 code = 0

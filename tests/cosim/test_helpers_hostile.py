@@ -282,3 +282,33 @@ def test_the_other_worker_ends_with_a_first_one_killed(result, tmp_path, monkeyp
         _wait_until_ended(other, "the other worker outlived the first, killed")
     finally:
         helper.close(at_once=True)
+
+
+@pytest.mark.parametrize("to_group", [False, True], ids=["the run", "its group"])
+def test_sigterm_while_simulating_is_a_ctrl_c_and_leaves_nothing_behind(to_group, tmp_path,
+                                                                         fmus):
+    """SIGTERM (kill, timeout, a service manager) stops the run as a Ctrl-C does: the rows
+    reached are written, and neither a temporary nor a helper is left, with SIGTERM's status."""
+    import json
+    import time
+
+    tmp, out = tmp_path / "tmp", tmp_path / "out"
+    tmp.mkdir()
+    p = subprocess.Popen([sys.executable, "-m", "cosim", "run", "--plant", str(fmus.fmi2),
+                          "--stop", "2000", "--out", str(out)],
+                         env=dict(os.environ, PYTHONPATH=str(ROOT), TMPDIR=str(tmp)),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    end = time.monotonic() + 60  # not a measurement: only ends a test that would hang
+    # simulating: the CSV helper has written rows (more than the header) into its temporary
+    while not any(f.stat().st_size > 1000 for f in out.glob(".result.csv.*.tmp")):
+        assert time.monotonic() < end and p.poll() is None, "the run never started stepping"
+        time.sleep(0.02)
+    (os.killpg if to_group else os.kill)(p.pid, signal.SIGTERM)
+    stdout, stderr = p.communicate(timeout=120)
+    assert p.returncode == 128 + signal.SIGTERM, stderr
+    assert "Traceback" not in stderr and "interrupted" in stderr
+    assert json.loads((out / "summary.json").read_text())["status"] == "interrupted"
+    assert list(out.glob(".*.tmp")) == [] and list(tmp.iterdir()) == []
+    for pid in _session(p.pid):  # killed helpers that init has not reaped yet are no leak
+        _wait_until_ended(pid, "a helper outlived the run")
