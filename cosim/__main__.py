@@ -56,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
 
             figures = FigureProcess()
         from cosim.cli import main as command
+        if pending and figures is not None:  # stopped unused, a Ctrl-C again meanwhile held
+            figures.close()
     except BaseException:
         if figures is not None:
             figures.close()
@@ -66,8 +68,6 @@ def main(argv: list[str] | None = None) -> int:
         gc.freeze()
         gc.enable()
     if pending:
-        if figures is not None:
-            figures.close()
         print("maglev-cosim: interrupted", file=sys.stderr)
         return TERMINATED_STATUS if terminated else INTERRUPTED_STATUS
     try:

@@ -136,13 +136,16 @@ class FigureProcess:
     def close(self, at_once: bool = False) -> None:
         """Stop the helper's workers and free what they were given. Idle workers end by
         themselves once their requests close, the first reaping the others (it is their
-        parent); any still busy after GRACE_S, or all at once, are killed."""
+        parent); any still busy after GRACE_S, or all at once, are killed. A helper never
+        asked to draw is killed at once: it holds no file, and it may still be importing
+        matplotlib, which it would finish (~0.5 s) before it saw its requests close, keeping
+        the command waiting (a command line error, a run stopped before it wrote)."""
         pid, self._pid = self._pid, None
         try:
             if pid is not None:
                 ended = False
                 try:
-                    if not at_once:
+                    if not at_once and self._series is not None:
                         self._requests.shutdown(socket.SHUT_RDWR)
                         ended = _ended_within(self._ended, GRACE_S)
                 finally:  # also on a Ctrl-C while waiting: no worker is left running

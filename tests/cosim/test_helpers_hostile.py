@@ -15,14 +15,16 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 
 # Ctrl-C (to the process alone, as a terminal would to its group) at the first import of
-# `module`, through the console entry cosim.__main__:main
+# each of the modules listed, through the console entry cosim.__main__:main
 _CTRL_C_AT_IMPORT = textwrap.dedent("""
     import os, signal, sys
 
     class CtrlC:
+        modules = sys.argv[1].split(",")
+
         def find_spec(self, name, path=None, target=None):
-            if name == sys.argv[1]:
-                sys.meta_path.remove(self)
+            if name in self.modules:
+                self.modules.remove(name)
                 os.kill(os.getpid(), signal.SIGINT)
             return None
 
@@ -45,7 +47,7 @@ def _session(pid: int) -> list[int]:
     return found
 
 
-@pytest.mark.parametrize("module", ["numpy", "fmpy", "cosim.scenarios"])
+@pytest.mark.parametrize("module", ["numpy", "fmpy", "cosim.scenarios", "numpy,fmpy"])
 def test_ctrl_c_while_the_command_is_imported_is_one_line(module, tmp_path, fmus):
     out = tmp_path / "out"
     p = subprocess.Popen([sys.executable, "-c", _CTRL_C_AT_IMPORT, module, "run", "--stop",
@@ -312,3 +314,26 @@ def test_sigterm_while_simulating_is_a_ctrl_c_and_leaves_nothing_behind(to_group
     assert list(out.glob(".*.tmp")) == [] and list(tmp.iterdir()) == []
     for pid in _session(p.pid):  # killed helpers that init has not reaped yet are no leak
         _wait_until_ended(pid, "a helper outlived the run")
+
+
+def test_a_helper_never_asked_to_draw_is_not_waited_for(monkeypatch):
+    """Closed unused (a command line error, a Ctrl-C before the run wrote anything), the
+    helper may still be importing matplotlib: it is killed, not given GRACE_S to see its
+    requests close, a wait in which a second Ctrl-C would have been a traceback."""
+    import threading
+
+    from cosim import figure_process
+
+    monkeypatch.setattr(figure_process, "GRACE_S", 3600.0)
+    monkeypatch.setattr(figure_process, "serve",
+                        lambda requests, replies, workers: signal.pause())  # importing
+    helper = figure_process.FigureProcess()
+    pid = helper._pid
+    closing = threading.Thread(target=helper.close, daemon=True)
+    closing.start()
+    closing.join(60)  # not a measurement: only ends a test that would otherwise hang
+    if closing.is_alive():
+        os.killpg(pid, signal.SIGKILL)
+        closing.join()
+        pytest.fail("close() waited for a helper that was never asked to draw")
+    assert _state(pid) == ""
