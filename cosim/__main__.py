@@ -21,11 +21,16 @@ imports are loaded:
   and temporaries are cleaned up and the rows reached are written, as for a Ctrl-C; the exit
   status is then that of a command ended by SIGTERM, 143. Left to its default, it would end the
   process at once, its temporaries left behind as by kill -9.
+- Descriptors 0-2: a command started with one closed (`>&-`) gets /dev/null there first, so
+  that no descriptor it opens takes that number: a helper puts /dev/null on its 0-2 (its
+  socket or pipe there would be gone), and C code writing to stdout (an FMU's log) would
+  write into whatever file had it.
 """
 
 from __future__ import annotations
 
 import gc
+import os
 import signal
 import sys
 
@@ -33,8 +38,17 @@ INTERRUPTED_STATUS = 128 + signal.SIGINT  # as cosim.cli returns for a Ctrl-C
 TERMINATED_STATUS = 128 + signal.SIGTERM
 
 
+def _open_standard_descriptors() -> None:
+    for fd in (0, 1, 2):
+        try:
+            os.fstat(fd)
+        except OSError:  # closed: /dev/null takes the lowest free number, this one
+            os.open(os.devnull, os.O_RDWR)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    _open_standard_descriptors()
     gc.disable()
     figures = None
     pending: list[int] = []

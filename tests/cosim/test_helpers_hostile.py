@@ -337,3 +337,37 @@ def test_a_helper_never_asked_to_draw_is_not_waited_for(monkeypatch):
         closing.join()
         pytest.fail("close() waited for a helper that was never asked to draw")
     assert _state(pid) == ""
+
+
+# The command with stdout and stderr closed (`>&- 2>&-`): whether its figure helper was still
+# running when asked to draw (it lost its socket if that had one of the numbers 0-2)
+_DESCRIPTORS_CLOSED = textwrap.dedent("""
+    import sys
+    from cosim import figure_process
+    import cosim.__main__ as entry
+
+    draw = figure_process.FigureProcess.draw
+
+    def note(line):  # opened only now: the numbers 1 and 2 stay free for the command
+        with open(sys.argv[1], "a") as report:
+            report.write(line + "\\n")
+
+    def recorded(self, result, paths):
+        errors = draw(self, result, paths)
+        note(f"drawn by the helper {self.running}")  # not: stopped, drawn here instead
+        return errors
+
+    figure_process.FigureProcess.draw = recorded
+    note(f"status {entry.main(sys.argv[2:])}")
+""")
+
+
+def test_a_command_with_stdout_and_stderr_closed_keeps_its_helpers(tmp_path, fmus):
+    report = tmp_path / "report"
+    done = subprocess.run([sys.executable, "-c", _DESCRIPTORS_CLOSED, str(report), "run",
+                           "--plant", str(fmus.fmi2), "--stop", "0.2",
+                           "--out", str(tmp_path / "out")],
+                          env=dict(os.environ, PYTHONPATH=str(ROOT), TMPDIR=str(tmp_path)),
+                          preexec_fn=lambda: (os.close(1), os.close(2)), timeout=120)
+    assert done.returncode == 0
+    assert report.read_text() == "drawn by the helper True\nstatus 0\n"
