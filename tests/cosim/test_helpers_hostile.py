@@ -371,3 +371,33 @@ def test_a_command_with_stdout_and_stderr_closed_keeps_its_helpers(tmp_path, fmu
                           preexec_fn=lambda: (os.close(1), os.close(2)), timeout=120)
     assert done.returncode == 0
     assert report.read_text() == "drawn by the helper True\nstatus 0\n"
+
+
+# Ctrl-C while FMPy loads the plant's extracted binary (the FMU's class is made)
+_CTRL_C_WHILE_LOADING = textwrap.dedent("""
+    import os, signal, sys
+    from cosim.plant import adapter
+    import cosim.__main__ as entry
+
+    class Loading(adapter.FMU2Slave):
+        def __init__(self, **kwargs):
+            os.kill(os.getpid(), signal.SIGINT)
+            super().__init__(**kwargs)
+
+    adapter.FMU2Slave = Loading
+    sys.exit(entry.main(sys.argv[1:]))
+""")
+
+
+@pytest.mark.xfail(strict=True, reason="cosim/plant/adapter.py removes the extracted FMU only "
+                   "on an Exception while loading it, not on a KeyboardInterrupt "
+                   "(except BaseException there would)")
+def test_ctrl_c_while_the_plant_loads_leaves_no_extracted_fmu(tmp_path, fmus):
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    done = subprocess.run([sys.executable, "-c", _CTRL_C_WHILE_LOADING, "run", "--plant",
+                           str(fmus.fmi2), "--stop", "0.2", "--out", str(tmp_path / "out")],
+                          env=dict(os.environ, PYTHONPATH=str(ROOT), TMPDIR=str(tmp)),
+                          capture_output=True, text=True, timeout=120)
+    assert (done.returncode, done.stderr) == (130, "maglev-cosim run: interrupted\n")
+    assert list(tmp.iterdir()) == []
