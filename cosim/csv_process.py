@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.figure_process import _keep_only
+from cosim.figure_process import _keep_only, call_held, helper_signals
 from cosim.output import open_result_csv, write_csv_rows
 
 TIMEOUT_S = 60.0  # one wait for the helper (a full pipe, its last reply): a helper that works
@@ -68,9 +68,12 @@ class CsvProcess:
         if not sys.platform.startswith("linux"):
             return
         try:
-            self._fork()
+            call_held(self._fork)  # a Ctrl-C raised only once the helper is known
         except OSError:  # no process to be had: the CSV is written in the run's process
             self.close()
+        except BaseException:  # a Ctrl-C as it started (held until it was known): stopped
+            self.close()
+            raise
 
     @property
     def running(self) -> bool:
@@ -97,8 +100,7 @@ class CsvProcess:
         if pid == 0:  # the helper: never back into the caller's code, nor its atexit handlers
             code = 1
             try:
-                signal.signal(signal.SIGINT, signal.SIG_IGN)
-                signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the command's (cosim.__main__)
+                helper_signals()
                 _keep_only(rows_r, replies_w)
                 serve(rows_r, replies_w, self.path, self.columns)
                 code = 0

@@ -44,6 +44,7 @@ import select
 import signal
 import socket
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 # what the parent imports here is light: cosim.__main__ starts the helper before numpy
@@ -74,9 +75,12 @@ class FigureProcess:
         if not sys.platform.startswith("linux"):
             return
         try:
-            self._fork()
+            call_held(self._fork)  # a Ctrl-C raised only once the helper is known
         except OSError:  # no process to be had
             self.close()
+        except BaseException:  # a Ctrl-C as it started (held until it was known): stopped
+            self.close()
+            raise
 
     @property
     def running(self) -> bool:
@@ -93,18 +97,17 @@ class FigureProcess:
             try:
                 _end_with(parent)
                 os.setpgid(0, 0)
-                signal.signal(signal.SIGINT, signal.SIG_IGN)
-                signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the command's (cosim.__main__)
+                helper_signals()
                 _keep_only(their_requests.fileno(), their_replies.fileno())
                 serve(their_requests, their_replies, _workers())
                 code = 0
             finally:
                 os._exit(code)
+        self._pid = pid
         try:
             os.setpgid(pid, pid)  # here too: the group exists before `close` may kill it
         except OSError:  # it made the group itself already (or has ended: close reaps it)
             pass
-        self._pid = pid
         their_requests.close()
         their_replies.close()
         try:
@@ -247,6 +250,37 @@ class _Series:
 
     def __init__(self, trajectory: dict, config: dict) -> None:
         self.trajectory, self.config = trajectory, config
+
+
+def call_held(call: Callable[[], None]) -> None:
+    """call() with Ctrl-C held back and delivered when it returns, as the handler before would
+    have had it (KeyboardInterrupt by default): a helper forked by `call` is recorded before a
+    KeyboardInterrupt can be raised, so it is never lost, left running. (A SIGTERM is the
+    command's Ctrl-C, cosim.__main__, held with it.) The handler is swapped rather than the
+    signal blocked, since another thread (BLAS's, an FMU's) would take a blocked one."""
+    pending: list[int] = []
+    try:
+        previous = signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
+    except ValueError:  # not the main thread, where alone a Ctrl-C is raised
+        return call()
+    try:
+        call()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if pending:
+            if callable(previous):
+                previous(signal.SIGINT, None)
+            elif previous == signal.SIG_DFL:
+                signal.raise_signal(signal.SIGINT)
+            elif previous is None:  # a handler installed outside Python: Python's default
+                raise KeyboardInterrupt
+
+
+def helper_signals() -> None:
+    """In a forked helper: Ctrl-C ignored (the run's process decides), SIGTERM at its default
+    (not the command's, cosim.__main__)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _end_with(parent: int) -> None:

@@ -401,3 +401,43 @@ def test_ctrl_c_while_the_plant_loads_leaves_no_extracted_fmu(tmp_path, fmus):
                           capture_output=True, text=True, timeout=120)
     assert (done.returncode, done.stderr) == (130, "maglev-cosim run: interrupted\n")
     assert list(tmp.iterdir()) == []
+
+
+def _open_fds() -> set[str]:
+    return set(os.listdir("/proc/self/fd"))
+
+
+@pytest.mark.parametrize("helper", ["csv", "figures"])
+def test_ctrl_c_as_a_helper_is_forked_leaves_it_neither_running_nor_open(helper, tmp_path,
+                                                                         monkeypatch):
+    """A Ctrl-C in the instant os.fork returns in the run's process: the helper is stopped
+    (and reaped), its pipes or sockets closed, and the KeyboardInterrupt is the caller's."""
+    from cosim.csv_process import CsvProcess
+    from cosim.figure_process import FigureProcess
+    from cosim.master import COLUMNS
+
+    forked: list[int] = []
+    fork = os.fork
+
+    def fork_then_ctrl_c() -> int:
+        pid = fork()
+        if pid:
+            forked.append(pid)
+            os.kill(os.getpid(), signal.SIGINT)
+        return pid
+
+    before = _open_fds()
+    monkeypatch.setattr(os, "fork", fork_then_ctrl_c)
+    with pytest.raises(KeyboardInterrupt):
+        if helper == "csv":
+            CsvProcess(tmp_path / "result.csv", COLUMNS)
+        else:
+            FigureProcess()
+    monkeypatch.undo()
+    (pid,) = forked
+    state = _state(pid)
+    if state:  # the old code lost it: stopped here, so as not to leave it behind the tests
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+    assert state == ""  # killed and reaped
+    assert _open_fds() - before == set()
