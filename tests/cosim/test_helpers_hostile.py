@@ -441,3 +441,26 @@ def test_ctrl_c_as_a_helper_is_forked_leaves_it_neither_running_nor_open(helper,
         os.waitpid(pid, 0)
     assert state == ""  # killed and reaped
     assert _open_fds() - before == set()
+
+
+@pytest.mark.xfail(strict=True, reason="cosim/output.py's RunFolder.claim starts the CSV helper "
+                   "after its own clean-up on an exception: a Ctrl-C there leaves the staged "
+                   "temporary, the folder the claim made and its lock held; _start_csv should "
+                   "remove the temporary and claim release the folder on a BaseException")
+def test_ctrl_c_as_the_folder_starts_its_csv_helper_leaves_no_temporary(tmp_path, monkeypatch):
+    from cosim.output import RunFolder
+
+    fork = os.fork
+
+    def fork_then_ctrl_c() -> int:
+        pid = fork()
+        if pid:
+            os.kill(os.getpid(), signal.SIGINT)
+        return pid
+
+    out = tmp_path / "out"
+    monkeypatch.setattr(os, "fork", fork_then_ctrl_c)
+    with pytest.raises(KeyboardInterrupt):
+        RunFolder(out, csv_ahead=True).claim()
+    monkeypatch.undo()
+    assert not out.exists() or list(out.glob(".*.tmp")) == []
