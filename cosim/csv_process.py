@@ -153,7 +153,11 @@ class CsvProcess:
             self.close()
 
     def close(self) -> None:
-        """Stop the helper, whatever it is doing (its file stays, for the caller to remove)."""
+        """Stop the helper, whatever it is doing (its file stays, for the caller to remove);
+        a Ctrl-C meanwhile is held until it is reaped and its pipes closed."""
+        call_held(self._stop)
+
+    def _stop(self) -> None:
         pid, self._pid = self._pid, None
         if pid is not None:
             try:

@@ -144,26 +144,28 @@ class FigureProcess:
         matplotlib, which it would finish (~0.5 s) before it saw its requests close, keeping
         the command waiting (a command line error, a run stopped before it wrote)."""
         pid, self._pid = self._pid, None
+        ended = False
         try:
-            if pid is not None:
-                ended = False
-                try:
-                    if not at_once and self._series is not None:
-                        self._requests.shutdown(socket.SHUT_RDWR)
-                        ended = _ended_within(self._ended, GRACE_S)
-                finally:  # also on a Ctrl-C while waiting: no worker is left running
-                    if not ended:
-                        _kill_workers(pid)
-                    os.waitpid(pid, 0)
-        finally:
-            for channel in (self._requests, self._replies):
-                if channel is not None:
-                    channel.close()
-            self._requests = self._replies = None
-            for fd in (self._series, self._ended):
-                if fd is not None:
-                    os.close(fd)
-            self._series = self._ended = None
+            if pid is not None and not at_once and self._series is not None:
+                self._requests.shutdown(socket.SHUT_RDWR)
+                ended = _ended_within(self._ended, GRACE_S)
+        finally:  # also on a Ctrl-C while waiting, which is held until no worker is left
+            call_held(lambda: self._stop(pid, ended))
+
+    def _stop(self, pid: int | None, ended: bool) -> None:
+        """The workers of `pid` killed unless `ended`, and reaped; what they had, closed."""
+        if pid is not None:
+            if not ended:
+                _kill_workers(pid)
+            os.waitpid(pid, 0)
+        for channel in (self._requests, self._replies):
+            if channel is not None:
+                channel.close()
+        self._requests = self._replies = None
+        for fd in (self._series, self._ended):
+            if fd is not None:
+                os.close(fd)
+        self._series = self._ended = None
 
     def _ask(self, result, paths: dict[str, Path]) -> dict[str, dict]:
         """The helper's reply for each figure it answered within TIMEOUT_S of the last."""

@@ -464,3 +464,34 @@ def test_ctrl_c_as_the_folder_starts_its_csv_helper_leaves_no_temporary(tmp_path
         RunFolder(out, csv_ahead=True).claim()
     monkeypatch.undo()
     assert not out.exists() or list(out.glob(".*.tmp")) == []
+
+
+@pytest.mark.parametrize("helper", ["csv", "figures"])
+def test_ctrl_c_while_a_helper_is_reaped_still_reaps_and_closes_it(helper, tmp_path,
+                                                                   monkeypatch):
+    """A Ctrl-C as close() waits for the killed helper to end: it is reaped all the same (no
+    zombie for the rest of the run) and its pipes or sockets closed, then the Ctrl-C raised."""
+    from cosim.csv_process import CsvProcess
+    from cosim.figure_process import FigureProcess
+    from cosim.master import COLUMNS
+
+    before = _open_fds()
+    started = CsvProcess(tmp_path / "result.csv", COLUMNS) if helper == "csv" else (
+        FigureProcess())
+    pid = started._pid
+    waitpid = os.waitpid
+
+    def ctrl_c_then_waitpid(*args):
+        os.kill(os.getpid(), signal.SIGINT)
+        return waitpid(*args)
+
+    monkeypatch.setattr(os, "waitpid", ctrl_c_then_waitpid)
+    with pytest.raises(KeyboardInterrupt):
+        started.close()
+    monkeypatch.undo()
+    state = _state(pid)
+    if state:  # the old code left it unreaped: reaped here, not to leave it to the tests
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+    assert state == ""
+    assert _open_fds() - before == set()
