@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         previous = signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
-        signal.signal(signal.SIGTERM, terminate)
+        previous_term = signal.signal(signal.SIGTERM, terminate)
         held = True
     except ValueError:  # not the main thread, which alone receives signals
         held = False
@@ -81,16 +81,19 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signal.SIGINT, previous)
         gc.freeze()
         gc.enable()
-    if pending:
-        print("maglev-cosim: interrupted", file=sys.stderr)
-        return TERMINATED_STATUS if terminated else INTERRUPTED_STATUS
     try:
-        status = command(argv, figures=figures)
+        if pending:
+            print("maglev-cosim: interrupted", file=sys.stderr)
+            status = INTERRUPTED_STATUS
+        else:
+            status = command(argv, figures=figures)
     except KeyboardInterrupt:  # in the instant after the command's own handling of one
         status = INTERRUPTED_STATUS
     finally:
         if figures is not None:
             figures.close()
+        if held:  # as it was for whoever called main (a Python program, not the console)
+            signal.signal(signal.SIGTERM, previous_term)
         gc.freeze()
     return TERMINATED_STATUS if terminated else status
 
