@@ -98,7 +98,7 @@ class FigureProcess:
                 _end_with(parent)
                 os.setpgid(0, 0)
                 helper_signals()
-                _keep_only(their_requests.fileno(), their_replies.fileno())
+                _keep_only(their_requests.fileno(), their_replies.fileno(), forks=True)
                 serve(their_requests, their_replies, _workers())
                 code = 0
             finally:
@@ -297,19 +297,26 @@ def _end_with(parent: int) -> None:
         os._exit(1)
 
 
-def _keep_only(*keep: int) -> None:
+def _keep_only(*keep: int, forks: bool = False) -> None:
     """In a forked helper: every inherited descriptor closed but `keep`, and 0-2 on /dev/null
-    (a warning of matplotlib's does not reach the terminal; the run folder's lock is not held)."""
+    (a warning of matplotlib's does not reach the terminal; the run folder's lock is not held).
+    A helper that `forks` again (the figure workers) puts /dev/null on them instead of closing
+    them: a library of the caller's may use its own in an at-fork handler (pyarrow, loaded
+    with Dask, closes its pipe there and aborts on EBADF, and the next worker with it)."""
     devnull = os.open(os.devnull, os.O_RDWR)
     for fd in (0, 1, 2):
         os.dup2(devnull, fd)
     for name in os.listdir("/proc/self/fd"):  # the fork is Linux's only
         fd = int(name)
-        if fd > 2 and fd not in keep:
+        if fd > 2 and fd != devnull and fd not in keep:
             try:
-                os.close(fd)
+                if forks:
+                    os.dup2(devnull, fd, inheritable=False)
+                else:
+                    os.close(fd)
             except OSError:  # the listing's own descriptor, closed already
                 pass
+    os.close(devnull)
 
 
 def serve(requests: socket.socket, replies: socket.socket, workers: int = 1) -> None:

@@ -495,3 +495,48 @@ def test_ctrl_c_while_a_helper_is_reaped_still_reaps_and_closes_it(helper, tmp_p
         os.waitpid(pid, 0)
     assert state == ""
     assert _open_fds() - before == set()
+
+
+# A library's at-fork handler as pyarrow's (loaded with Dask): in each forked child it closes
+# its pipe and makes a new one, aborting if the pipe is gone. Armed only during the test.
+_LIBRARY_PIPE: dict[str, tuple[int, int] | None] = {"pipe": None}
+
+
+def _library_after_fork() -> None:
+    pipe = _LIBRARY_PIPE["pipe"]
+    if pipe is None:
+        return
+    try:
+        for fd in pipe:
+            os.close(fd)
+    except OSError:
+        os.abort()
+    _LIBRARY_PIPE["pipe"] = os.pipe()
+
+
+os.register_at_fork(after_in_child=_library_after_fork)
+
+
+def test_a_library_that_uses_its_descriptors_at_fork_does_not_kill_the_workers(
+        result, tmp_path, monkeypatch):
+    from cosim import figure_process
+    from cosim.plots import RUN_FIGURE_NAMES
+
+    monkeypatch.setattr(figure_process, "_workers", lambda: 2)
+    _LIBRARY_PIPE["pipe"] = os.pipe()
+    try:
+        helper = figure_process.FigureProcess()
+    finally:
+        for fd in _LIBRARY_PIPE["pipe"]:
+            os.close(fd)
+        _LIBRARY_PIPE["pipe"] = None
+    try:
+        assert helper.draw(result, {RUN_FIGURE_NAMES[0]: tmp_path / "gap.png"}) == {}
+        first = helper._pid
+        others = Path(f"/proc/{first}/task/{first}/children").read_text().split()
+        assert [_state(int(other)) not in ("", "Z") for other in others] == [True]
+        paths = {name: tmp_path / name for name in RUN_FIGURE_NAMES}
+        assert helper.draw(result, paths) == {}
+        assert helper.running  # drawn by it, not here
+    finally:
+        helper.close()
