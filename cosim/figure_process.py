@@ -25,6 +25,13 @@ in a memfd whose descriptor travels with each request (SCM_RIGHTS), so no file i
 whatever happens to either process. The workers ignore Ctrl-C (a first one stops the
 simulation, and its figures are still drawn), are a process group of their own that `close`
 stops, and exit when the request socket closes (also when the run's process is killed).
+A worker that dies (kill -9, the OOM killer) takes the figure it was drawing with it, and the
+others hold the reply socket open, so that no end of it would be seen: the first worker, the
+others' parent, watches them (pidfds) and ends when one does, and the run's process watches
+the first, so a lost figure is drawn here at once rather than after TIMEOUT_S. The first
+worker ignores SIGCHLD, so that the kernel reaps the others as they end, also when `close`
+kills them while it is busy (it is killed last; killed together, an other that outlived it
+would be left to init as a zombie).
 """
 
 from __future__ import annotations
@@ -37,6 +44,7 @@ import select
 import signal
 import socket
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 # what the parent imports here is light: cosim.__main__ starts the helper before numpy
@@ -63,12 +71,16 @@ class FigureProcess:
         self._requests: socket.socket | None = None
         self._replies: socket.socket | None = None
         self._series: int | None = None  # the memfd of the series, once sent
+        self._ended: int | None = None  # a pidfd of the first worker: readable once it ends
         if not sys.platform.startswith("linux"):
             return
         try:
-            self._fork()
+            call_held(self._fork)  # a Ctrl-C raised only once the helper is known
         except OSError:  # no process to be had
             self.close()
+        except BaseException:  # a Ctrl-C as it started (held until it was known): stopped
+            self.close()
+            raise
 
     @property
     def running(self) -> bool:
@@ -78,24 +90,30 @@ class FigureProcess:
         requests, their_requests = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         replies, their_replies = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         self._requests, self._replies = requests, replies
+        parent = os.getpid()
         pid = os.fork()
         if pid == 0:  # the helper: never back into the caller's code, nor its atexit handlers
             code = 1
             try:
+                _end_with(parent)
                 os.setpgid(0, 0)
-                signal.signal(signal.SIGINT, signal.SIG_IGN)
-                _keep_only(their_requests.fileno(), their_replies.fileno())
+                helper_signals()
+                _keep_only(their_requests.fileno(), their_replies.fileno(), forks=True)
                 serve(their_requests, their_replies, _workers())
                 code = 0
             finally:
                 os._exit(code)
+        self._pid = pid
         try:
             os.setpgid(pid, pid)  # here too: the group exists before `close` may kill it
         except OSError:  # it made the group itself already (or has ended: close reaps it)
             pass
-        self._pid = pid
         their_requests.close()
         their_replies.close()
+        try:
+            self._ended = os.pidfd_open(pid)
+        except OSError:  # a kernel before 5.3: a worker's death is seen after TIMEOUT_S
+            pass
 
     def draw(self, result, paths: dict[str, Path]) -> dict[str, OSError]:
         """Each figure of `paths` written to its path, by the helper or, those it did not
@@ -121,24 +139,33 @@ class FigureProcess:
     def close(self, at_once: bool = False) -> None:
         """Stop the helper's workers and free what they were given. Idle workers end by
         themselves once their requests close, the first reaping the others (it is their
-        parent); any still busy after GRACE_S, or all at once, are killed."""
+        parent); any still busy after GRACE_S, or all at once, are killed. A helper never
+        asked to draw is killed at once: it holds no file, and it may still be importing
+        matplotlib, which it would finish (~0.5 s) before it saw its requests close, keeping
+        the command waiting (a command line error, a run stopped before it wrote)."""
         pid, self._pid = self._pid, None
-        if pid is not None:
-            if not at_once:
+        ended = False
+        try:
+            if pid is not None and not at_once and self._series is not None:
                 self._requests.shutdown(socket.SHUT_RDWR)
-            if at_once or not _ended_within(pid, GRACE_S):
-                try:
-                    os.killpg(pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
+                ended = _ended_within(self._ended, GRACE_S)
+        finally:  # also on a Ctrl-C while waiting, which is held until no worker is left
+            call_held(lambda: self._stop(pid, ended))
+
+    def _stop(self, pid: int | None, ended: bool) -> None:
+        """The workers of `pid` killed unless `ended`, and reaped; what they had, closed."""
+        if pid is not None:
+            if not ended:
+                _kill_workers(pid)
             os.waitpid(pid, 0)
         for channel in (self._requests, self._replies):
             if channel is not None:
                 channel.close()
         self._requests = self._replies = None
-        if self._series is not None:
-            os.close(self._series)
-            self._series = None
+        for fd in (self._series, self._ended):
+            if fd is not None:
+                os.close(fd)
+        self._series = self._ended = None
 
     def _ask(self, result, paths: dict[str, Path]) -> dict[str, dict]:
         """The helper's reply for each figure it answered within TIMEOUT_S of the last."""
@@ -153,9 +180,11 @@ class FigureProcess:
             for name, path in paths.items():
                 request = {"figure": name, "path": str(path), "config": config}
                 socket.send_fds(self._requests, [json.dumps(request).encode()], [self._series])
+            watched = [self._replies] + ([self._ended] if self._ended is not None else [])
             while len(replies) < len(paths):
-                ready, _, _ = select.select([self._replies], [], [], TIMEOUT_S)
-                message = self._replies.recv(_MESSAGE_BYTES) if ready else b""
+                ready, _, _ = select.select(watched, [], [], TIMEOUT_S)
+                # a reply sent before the first worker ended is still taken
+                message = self._replies.recv(_MESSAGE_BYTES) if self._replies in ready else b""
                 reply = json.loads(message) if message else None
                 if not isinstance(reply, dict) or reply.get("figure") not in paths:
                     break
@@ -165,16 +194,36 @@ class FigureProcess:
         return replies
 
 
-def _ended_within(pid: int, seconds: float) -> bool:
-    """Whether child `pid` has ended (not yet reaped) within `seconds`."""
+def _ended_within(pidfd: int | None, seconds: float) -> bool:
+    """Whether the process of `pidfd` has ended within `seconds` (False without a pidfd)."""
+    return pidfd is not None and bool(select.select([pidfd], [], [], seconds)[0])
+
+
+def _kill_workers(pid: int) -> None:
+    """Kill the helper's workers, `pid` (the first) last: its children (the other workers) end
+    while it lives and ignores SIGCHLD, so the kernel reaps them, and then the whole group (also
+    an other it was forking meanwhile); the caller reaps `pid`."""
     try:
-        handle = os.pidfd_open(pid)
-    except OSError:  # a kernel before 5.3: no waiting, killed at once
-        return False
+        others = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:  # it has ended (a zombie): the group is killed as it is
+        others = []
+    handles = []
+    for other in map(int, others):
+        try:
+            handles.append(os.pidfd_open(other))
+            signal.pidfd_send_signal(handles[-1], signal.SIGKILL)
+        except OSError:  # ended already (or no pidfds: the group is killed as it is)
+            pass
     try:
-        return bool(select.select([handle], [], [], seconds)[0])
+        for handle in handles:
+            select.select([handle], [], [], GRACE_S)
     finally:
-        os.close(handle)
+        for handle in handles:
+            os.close(handle)
+        try:
+            os.killpg(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
 
 
 def _series_memfd(result) -> int:
@@ -205,19 +254,69 @@ class _Series:
         self.trajectory, self.config = trajectory, config
 
 
-def _keep_only(*keep: int) -> None:
+def call_held(call: Callable[[], None]) -> None:
+    """call() with Ctrl-C held back and delivered when it returns, as the handler before would
+    have had it (KeyboardInterrupt by default): a helper forked by `call` is recorded before a
+    KeyboardInterrupt can be raised, so it is never lost, left running. (A SIGTERM is the
+    command's Ctrl-C, cosim.__main__, held with it.) The handler is swapped rather than the
+    signal blocked, since another thread (BLAS's, an FMU's) would take a blocked one."""
+    pending: list[int] = []
+    try:
+        previous = signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
+    except ValueError:  # not the main thread, where alone a Ctrl-C is raised
+        return call()
+    try:
+        call()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if pending:
+            if callable(previous):
+                previous(signal.SIGINT, None)
+            elif previous == signal.SIG_DFL:
+                signal.raise_signal(signal.SIGINT)
+            elif previous is None:  # a handler installed outside Python: Python's default
+                raise KeyboardInterrupt
+
+
+def helper_signals() -> None:
+    """In a forked helper: Ctrl-C ignored (the run's process decides), SIGTERM at its default
+    (not the command's, cosim.__main__)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _end_with(parent: int) -> None:
+    """In a forked worker: be killed when `parent` ends (prctl PR_SET_PDEATHSIG), or end now if
+    it has already. A worker waits for requests only once matplotlib is imported (~0.5 s), so
+    without this it would outlive a run killed (kill -9, SIGTERM) while it imports, and the
+    other workers a first one killed (they hold the sockets it would have closed)."""
+    import ctypes
+
+    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # ended before the prctl: no signal will come
+        os._exit(1)
+
+
+def _keep_only(*keep: int, forks: bool = False) -> None:
     """In a forked helper: every inherited descriptor closed but `keep`, and 0-2 on /dev/null
-    (a warning of matplotlib's does not reach the terminal; the run folder's lock is not held)."""
+    (a warning of matplotlib's does not reach the terminal; the run folder's lock is not held).
+    A helper that `forks` again (the figure workers) puts /dev/null on them instead of closing
+    them: a library of the caller's may use its own in an at-fork handler (pyarrow, loaded
+    with Dask, closes its pipe there and aborts on EBADF, and the next worker with it)."""
     devnull = os.open(os.devnull, os.O_RDWR)
     for fd in (0, 1, 2):
         os.dup2(devnull, fd)
     for name in os.listdir("/proc/self/fd"):  # the fork is Linux's only
         fd = int(name)
-        if fd > 2 and fd not in keep:
+        if fd > 2 and fd != devnull and fd not in keep:
             try:
-                os.close(fd)
+                if forks:
+                    os.dup2(devnull, fd, inheritable=False)
+                else:
+                    os.close(fd)
             except OSError:  # the listing's own descriptor, closed already
                 pass
+    os.close(devnull)
 
 
 def serve(requests: socket.socket, replies: socket.socket, workers: int = 1) -> None:
@@ -231,17 +330,30 @@ def serve(requests: socket.socket, replies: socket.socket, workers: int = 1) -> 
     fig.canvas.draw()  # and drawn once: the fonts are loaded before the first request
     gc.freeze()  # as the command does once it has imported what it needs (cosim.__main__)
     gc.enable()
-    others = []
+    signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # the others reaped as they end (see above)
+    first, others = os.getpid(), []
     for _ in range(workers - 1):
         pid = os.fork()
         if pid == 0:
+            signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+            _end_with(first)
             others = []
             break
-        others.append(pid)
+        try:
+            others.append(os.pidfd_open(pid))
+        except OSError:  # a kernel before 5.3: its death is seen by the run after TIMEOUT_S
+            pass
     loaded: tuple[tuple[int, int], dict] | None = None  # the series last read, by its file
     while True:
         try:
-            message, fds, _, _ = socket.recv_fds(requests, _MESSAGE_BYTES, 1)
+            ready, _, _ = select.select([requests, *others], [], [])
+            if ready != [requests]:  # an other worker ended: the figure it drew is lost
+                break
+            # another worker may have taken the request meanwhile: then wait again
+            message, fds, _, _ = socket.recv_fds(requests, _MESSAGE_BYTES, 1,
+                                                 socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            continue
         except OSError:
             break
         if not message:
@@ -270,5 +382,5 @@ def serve(requests: socket.socket, replies: socket.socket, workers: int = 1) -> 
             for fd in fds:
                 os.close(fd)
         replies.send(json.dumps(reply).encode())
-    for pid in others:  # the first worker outlives the others: reaping it reaps them all
-        os.waitpid(pid, 0)
+    for handle in others:  # the first worker outlives the others: reaping it reaps them all
+        select.select([handle], [], [])
