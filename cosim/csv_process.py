@@ -42,7 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.figure_process import _keep_only, call_held, helper_signals
+from cosim.figure_process import _keep_only, helper_signals
+from cosim.interrupts import interrupts_held
 from cosim.output import open_result_csv, write_csv_rows
 
 TIMEOUT_S = 60.0  # one wait for the helper (a full pipe, its last reply): a helper that works
@@ -68,7 +69,8 @@ class CsvProcess:
         if not sys.platform.startswith("linux"):
             return
         try:
-            call_held(self._fork)  # a Ctrl-C raised only once the helper is known
+            with interrupts_held():  # a Ctrl-C raised only once the helper is known
+                self._fork()
         except OSError:  # no process to be had: the CSV is written in the run's process
             self.close()
         except BaseException:  # a Ctrl-C as it started (held until it was known): stopped
@@ -155,7 +157,8 @@ class CsvProcess:
     def close(self) -> None:
         """Stop the helper, whatever it is doing (its file stays, for the caller to remove);
         a Ctrl-C meanwhile is held until it is reaped and its pipes closed."""
-        call_held(self._stop)
+        with interrupts_held():
+            self._stop()
 
     def _stop(self) -> None:
         pid, self._pid = self._pid, None

@@ -44,8 +44,9 @@ import select
 import signal
 import socket
 import sys
-from collections.abc import Callable
 from pathlib import Path
+
+from cosim.interrupts import interrupts_held
 
 # what the parent imports here is light: cosim.__main__ starts the helper before numpy
 
@@ -75,7 +76,8 @@ class FigureProcess:
         if not sys.platform.startswith("linux"):
             return
         try:
-            call_held(self._fork)  # a Ctrl-C raised only once the helper is known
+            with interrupts_held():  # a Ctrl-C raised only once the helper is known
+                self._fork()
         except OSError:  # no process to be had
             self.close()
         except BaseException:  # a Ctrl-C as it started (held until it was known): stopped
@@ -150,7 +152,8 @@ class FigureProcess:
                 self._requests.shutdown(socket.SHUT_RDWR)
                 ended = _ended_within(self._ended, GRACE_S)
         finally:  # also on a Ctrl-C while waiting, which is held until no worker is left
-            call_held(lambda: self._stop(pid, ended))
+            with interrupts_held():
+                self._stop(pid, ended)
 
     def _stop(self, pid: int | None, ended: bool) -> None:
         """The workers of `pid` killed unless `ended`, and reaped; what they had, closed."""
@@ -252,30 +255,6 @@ class _Series:
 
     def __init__(self, trajectory: dict, config: dict) -> None:
         self.trajectory, self.config = trajectory, config
-
-
-def call_held(call: Callable[[], None]) -> None:
-    """call() with Ctrl-C held back and delivered when it returns, as the handler before would
-    have had it (KeyboardInterrupt by default): a helper forked by `call` is recorded before a
-    KeyboardInterrupt can be raised, so it is never lost, left running. (A SIGTERM is the
-    command's Ctrl-C, cosim.__main__, held with it.) The handler is swapped rather than the
-    signal blocked, since another thread (BLAS's, an FMU's) would take a blocked one."""
-    pending: list[int] = []
-    try:
-        previous = signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
-    except ValueError:  # not the main thread, where alone a Ctrl-C is raised
-        return call()
-    try:
-        call()
-    finally:
-        signal.signal(signal.SIGINT, previous)
-        if pending:
-            if callable(previous):
-                previous(signal.SIGINT, None)
-            elif previous == signal.SIG_DFL:
-                signal.raise_signal(signal.SIGINT)
-            elif previous is None:  # a handler installed outside Python: Python's default
-                raise KeyboardInterrupt
 
 
 def helper_signals() -> None:

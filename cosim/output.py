@@ -42,17 +42,15 @@ import errno
 import fcntl
 import json
 import os
-import signal
 import tempfile
-import threading
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TextIO
 
 import numpy as np
 
 from cosim.errors import ConfigError, OutputError
+from cosim.interrupts import interrupts_held
 from cosim.plots import RUN_FIGURE_NAMES, save_run_figures
 
 RUN_FILES = ("result.csv", "summary.json", *RUN_FIGURE_NAMES)
@@ -246,12 +244,21 @@ class RunFolder:
         return fd
 
     def release(self) -> None:
-        if self.figures is not None:
-            self.figures.close()
-            self.figures = None
-        if self._csv is not None:
-            self._csv.close()
-            self._csv = None
+        """The helpers stopped, the unused temporary removed, the lock let go: each step done
+        whatever the one before raised (a Ctrl-C as a helper is stopped, say)."""
+        figures, self.figures = self.figures, None
+        csv, self._csv = self._csv, None
+        try:
+            if figures is not None:
+                figures.close()
+        finally:
+            try:
+                if csv is not None:
+                    csv.close()
+            finally:
+                self._unlock()
+
+    def _unlock(self) -> None:
         if self._lock is not None:
             self._remove_csv_tmp()  # a helper's file never staged (write_run not reached)
             if self._created and not self._staged:  # nothing of the run's: leave no trace
@@ -355,28 +362,6 @@ def _lock_holder(fd: int) -> int | None:
     except OSError:
         return None
     return int(text) if text.isdigit() else None
-
-
-@contextmanager
-def interrupts_held() -> Iterator[None]:
-    """Ctrl-C during the block is held back and delivered when it ends (as the previous
-    handler would have had it: KeyboardInterrupt by default)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield  # only the main thread receives signals in Python
-        return
-    pending: list[int] = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-        if pending:
-            if callable(previous):
-                previous(signal.SIGINT, None)
-            elif previous == signal.SIG_DFL:
-                os.kill(os.getpid(), signal.SIGINT)
-            elif previous is None:  # a handler installed outside Python: Python's default
-                raise KeyboardInterrupt
 
 
 CSV_CHUNK_ROWS = 8192  # rows formatted at a time: a long run's text is never all in memory

@@ -389,9 +389,6 @@ _CTRL_C_WHILE_LOADING = textwrap.dedent("""
 """)
 
 
-@pytest.mark.xfail(strict=True, reason="cosim/plant/adapter.py removes the extracted FMU only "
-                   "on an Exception while loading it, not on a KeyboardInterrupt "
-                   "(except BaseException there would)")
 def test_ctrl_c_while_the_plant_loads_leaves_no_extracted_fmu(tmp_path, fmus):
     tmp = tmp_path / "tmp"
     tmp.mkdir()
@@ -443,10 +440,6 @@ def test_ctrl_c_as_a_helper_is_forked_leaves_it_neither_running_nor_open(helper,
     assert _open_fds() - before == set()
 
 
-@pytest.mark.xfail(strict=True, reason="cosim/output.py's RunFolder.claim starts the CSV helper "
-                   "after its own clean-up on an exception: a Ctrl-C there leaves the staged "
-                   "temporary, the folder the claim made and its lock held; _start_csv should "
-                   "remove the temporary and claim release the folder on a BaseException")
 def test_ctrl_c_as_the_folder_starts_its_csv_helper_leaves_no_temporary(tmp_path, monkeypatch):
     from cosim.output import RunFolder
 
