@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.figure_process import _keep_only, helper_signals
+from cosim.forked import helper_signals, keep_only, start
 from cosim.interrupts import interrupts_held
 from cosim.output import open_result_csv, write_csv_rows
 
@@ -68,14 +68,7 @@ class CsvProcess:
         self._crc = 0  # zlib.crc32 of their bytes
         if not sys.platform.startswith("linux"):
             return
-        try:
-            with interrupts_held():  # a Ctrl-C raised only once the helper is known
-                self._fork()
-        except OSError:  # no process to be had: the CSV is written in the run's process
-            self.close()
-        except BaseException:  # a Ctrl-C as it started (held until it was known): stopped
-            self.close()
-            raise
+        start(self)  # no process to be had: the CSV is written in the run's process
 
     @property
     def running(self) -> bool:
@@ -103,7 +96,7 @@ class CsvProcess:
             code = 1
             try:
                 helper_signals()
-                _keep_only(rows_r, replies_w)
+                keep_only(rows_r, replies_w)
                 serve(rows_r, replies_w, self.path, self.columns)
                 code = 0
             finally:

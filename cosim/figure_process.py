@@ -46,6 +46,7 @@ import socket
 import sys
 from pathlib import Path
 
+from cosim.forked import helper_signals, keep_only, start
 from cosim.interrupts import interrupts_held
 
 # what the parent imports here is light: cosim.__main__ starts the helper before numpy
@@ -75,14 +76,7 @@ class FigureProcess:
         self._ended: int | None = None  # a pidfd of the first worker: readable once it ends
         if not sys.platform.startswith("linux"):
             return
-        try:
-            with interrupts_held():  # a Ctrl-C raised only once the helper is known
-                self._fork()
-        except OSError:  # no process to be had
-            self.close()
-        except BaseException:  # a Ctrl-C as it started (held until it was known): stopped
-            self.close()
-            raise
+        start(self)
 
     @property
     def running(self) -> bool:
@@ -100,7 +94,7 @@ class FigureProcess:
                 _end_with(parent)
                 os.setpgid(0, 0)
                 helper_signals()
-                _keep_only(their_requests.fileno(), their_replies.fileno(), forks=True)
+                keep_only(their_requests.fileno(), their_replies.fileno(), forks=True)
                 serve(their_requests, their_replies, _workers())
                 code = 0
             finally:
@@ -257,13 +251,6 @@ class _Series:
         self.trajectory, self.config = trajectory, config
 
 
-def helper_signals() -> None:
-    """In a forked helper: Ctrl-C ignored (the run's process decides), SIGTERM at its default
-    (not the command's, cosim.__main__)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-
-
 def _end_with(parent: int) -> None:
     """In a forked worker: be killed when `parent` ends (prctl PR_SET_PDEATHSIG), or end now if
     it has already. A worker waits for requests only once matplotlib is imported (~0.5 s), so
@@ -274,28 +261,6 @@ def _end_with(parent: int) -> None:
     ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
     if os.getppid() != parent:  # ended before the prctl: no signal will come
         os._exit(1)
-
-
-def _keep_only(*keep: int, forks: bool = False) -> None:
-    """In a forked helper: every inherited descriptor closed but `keep`, and 0-2 on /dev/null
-    (a warning of matplotlib's does not reach the terminal; the run folder's lock is not held).
-    A helper that `forks` again (the figure workers) puts /dev/null on them instead of closing
-    them: a library of the caller's may use its own in an at-fork handler (pyarrow, loaded
-    with Dask, closes its pipe there and aborts on EBADF, and the next worker with it)."""
-    devnull = os.open(os.devnull, os.O_RDWR)
-    for fd in (0, 1, 2):
-        os.dup2(devnull, fd)
-    for name in os.listdir("/proc/self/fd"):  # the fork is Linux's only
-        fd = int(name)
-        if fd > 2 and fd != devnull and fd not in keep:
-            try:
-                if forks:
-                    os.dup2(devnull, fd, inheritable=False)
-                else:
-                    os.close(fd)
-            except OSError:  # the listing's own descriptor, closed already
-                pass
-    os.close(devnull)
 
 
 def serve(requests: socket.socket, replies: socket.socket, workers: int = 1) -> None:

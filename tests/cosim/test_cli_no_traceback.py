@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.processes import gone, wait_for
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -88,25 +90,6 @@ def _children(pid: int) -> list[int]:
     return children
 
 
-def _gone(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return True
-    return state == "Z"  # a zombie has ended; its parent (init here) reaps it
-
-
-def _wait_for(condition, what: str, limit_s: float = 60.0) -> None:
-    """Poll for a condition the test needs before it acts (not a measurement: the limit only
-    ends a test that would otherwise hang)."""
-    import time
-
-    end = time.monotonic() + limit_s
-    while not condition():
-        assert time.monotonic() < end, f"gave up waiting for {what}"
-        time.sleep(0.05)
-
-
 @pytest.mark.parametrize("isolate", [True, False])
 def test_kill_9_of_a_run_leaves_no_process_and_the_next_run_no_folder(tmp_path, tmp, fmus,
                                                                       isolate):
@@ -115,14 +98,14 @@ def test_kill_9_of_a_run_leaves_no_process_and_the_next_run_no_folder(tmp_path, 
             "--out", str(tmp_path / "out"), tmp=tmp, stdout=subprocess.DEVNULL)
     # stepping once the FMU is extracted (by the plant process, into its folder, if isolated)
     extracted = "maglev-plant-*/maglev-fmu-*" if isolate else "maglev-fmu-*"
-    _wait_for(lambda: any(tmp.glob(f"{extracted}/modelDescription.xml")),
+    wait_for(lambda: any(tmp.glob(f"{extracted}/modelDescription.xml")),
               "the plant to load the FMU")
     children = _children(p.pid)
     assert len(children) == 1 + isolate  # the CSV helper (cosim.csv_process), the plant process
     p.kill()
     p.wait()
     p.stderr.close()
-    _wait_for(lambda: all(_gone(c) for c in children), "the plant process to end with its master")
+    wait_for(lambda: all(gone(c) for c in children), "the plant process to end with its master")
     assert any(tmp.iterdir())  # nothing could remove the folder of a process killed outright
     q = cli("run", "--plant", str(fmus.fmi2), *flag, "--stop", "0.1", "--no-plot",
             "--out", str(tmp_path / "again"), tmp=tmp, stdout=subprocess.DEVNULL)

@@ -25,6 +25,7 @@ from cosim.master import CHUNK_STEPS, COLUMNS
 from cosim.output import INTERRUPTED, LOCK_NAME, RunFolder, write_result_csv, write_run
 from cosim.plant import FmuPlant
 from cosim.run import run_on
+from tests.processes import gone, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -32,23 +33,6 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.fixture(scope="module")
 def faulty(tmp_path_factory):
     return fault_fmus_in(tmp_path_factory.getbasetemp())
-
-
-def _gone(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return True
-    return state == "Z"  # a zombie has ended; its parent (init here) reaps it
-
-
-def _wait_for(condition, what: str, limit_s: float = 30.0) -> None:
-    """Poll for a condition the test needs (not a measurement: the limit only ends a test that
-    would otherwise hang)."""
-    end = time.monotonic() + limit_s
-    while not condition():
-        assert time.monotonic() < end, f"gave up waiting for {what}"
-        time.sleep(0.02)
 
 
 def written_here(tmp_path: Path, traj) -> bytes:
@@ -97,7 +81,7 @@ def test_the_helper_writes_the_same_bytes(case, faulty, tmp_path):
     traj = result.trajectory
     assert helper.finish(traj.columns, traj.data)
     assert (tmp_path / "helper.csv").read_bytes() == written_here(tmp_path, traj)
-    assert _gone(pid) and not helper.running
+    assert gone(pid) and not helper.running
 
 
 def test_a_run_folder_takes_the_helpers_file(tmp_path):
@@ -116,7 +100,7 @@ def test_a_run_folder_takes_the_helpers_file(tmp_path):
     assert (out / "result.csv").read_bytes() == written_here(tmp_path, result.trajectory)
     assert sorted(p.name for p in out.iterdir()) == [LOCK_NAME, "result.csv", "summary.json"]
     assert json.loads((out / "summary.json").read_text())["files"] == ["result.csv"]
-    assert _gone(pid) and folder._csv is None
+    assert gone(pid) and folder._csv is None
 
 
 # -- fed other rows than the trajectory's: its file is not taken ---------------------------------
@@ -148,7 +132,7 @@ def test_a_helper_fed_other_rows_is_not_taken(feed, tmp_path):
     helper, pid = _helper(tmp_path)
     feed(helper, traj)
     assert not helper.finish(traj.columns, traj.data)
-    assert _gone(pid)
+    assert gone(pid)
 
 
 def test_a_helper_for_other_columns_is_not_taken(tmp_path):
@@ -236,7 +220,7 @@ def test_a_helper_that_dies_is_written_here(tmp_path):
 
     out = tmp_path / "run"
     result = _run_into_folder(out, kill_after_the_first_block)
-    assert pids and _gone(pids[0])
+    assert pids and gone(pids[0])
     _assert_written_here(out, result, tmp_path)
 
 
@@ -304,7 +288,7 @@ def test_a_helper_that_fails_is_written_here(child, tmp_path, monkeypatch):
 
     out = tmp_path / "run"
     result = _run_into_folder(out, note_pid)
-    assert pids[0] and _gone(pids[0])
+    assert pids[0] and gone(pids[0])
     _assert_written_here(out, result, tmp_path)
 
 
@@ -316,7 +300,7 @@ def test_a_helper_that_takes_no_rows_is_stopped_and_the_run_goes_on(tmp_path, mo
     block = np.zeros((CHUNK_STEPS, len(COLUMNS)))
     for _ in range(4 * csv_process.PIPE_BYTES // block.nbytes):
         helper.feed(block)
-    assert not helper.running and _gone(pid)
+    assert not helper.running and gone(pid)
 
 
 # -- errors and Ctrl-C in the helper are the run's own ----------------------------------------
@@ -360,7 +344,7 @@ def test_ctrl_c_while_the_helper_finishes_stops_it_and_says_so(tmp_path, monkeyp
         result = run(stop_s=0.2, rows=folder.rows)
         with pytest.raises(KeyboardInterrupt):
             write_run(result, folder, plot=False)
-    assert pids and _gone(pids[0])
+    assert pids and gone(pids[0])
     assert json.loads((out / "summary.json").read_text())["files_not_written"] == {
         "result.csv": INTERRUPTED}
     assert sorted(p.name for p in out.iterdir()) == [LOCK_NAME, "summary.json"]
@@ -377,7 +361,7 @@ def _opened(pid: int, path: Path) -> bool:
 def test_the_helper_ignores_ctrl_c(tmp_path):
     helper, pid = _helper(tmp_path)
     traj = run(stop_s=0.2, rows=helper.feed).trajectory
-    _wait_for(lambda: _opened(pid, helper.path), "the helper to open its file")
+    wait_for(lambda: _opened(pid, helper.path), "the helper to open its file")
     os.kill(pid, signal.SIGINT)
     assert helper.finish(traj.columns, traj.data)
     assert (tmp_path / "helper.csv").read_bytes() == written_here(tmp_path, traj)
@@ -389,14 +373,14 @@ def test_the_helper_holds_nothing_of_the_runs_but_its_pipes_and_file(tmp_path):
         pid = folder._csv._pid
 
         # its own file is opened after it closed what it was given: then it is settled
-        _wait_for(lambda: _opened(pid, folder._csv.path), "the helper to open its file")
+        wait_for(lambda: _opened(pid, folder._csv.path), "the helper to open its file")
         tmp = os.path.realpath(folder._csv.path)
         held = [os.readlink(f"/proc/{pid}/fd/{fd}") for fd in os.listdir(f"/proc/{pid}/fd")]
     assert os.path.realpath(out / LOCK_NAME) not in held
     assert sorted(f for f in held if not f.startswith("pipe:")) == sorted([os.devnull] * 3
                                                                           + [tmp])
     assert len([f for f in held if f.startswith("pipe:")]) == 2  # its input and its reply
-    assert _gone(pid)  # released: stopped
+    assert gone(pid)  # released: stopped
     assert not out.exists()  # a run that wrote nothing leaves no trace, its temporary neither
 
 
@@ -417,7 +401,7 @@ def test_a_run_killed_with_9_leaves_no_helper_and_the_next_run_cleans_up(tmp_pat
                        timeout=300)
     assert p.returncode == -signal.SIGKILL, p.stderr
     pid = int(p.stdout.split()[0])
-    _wait_for(lambda: _gone(pid), "the helper to end with the run")
+    wait_for(lambda: gone(pid), "the helper to end with the run")
     assert len(list(out.glob(".result.csv.*.tmp"))) == 1
     again = subprocess.run([sys.executable, "-m", "cosim", "run", "--stop", "0.2", "--no-plot",
                             "--out", str(out)], capture_output=True, text=True, env=env,
@@ -471,7 +455,7 @@ def test_the_command_stopped_by_ctrl_c_while_the_helper_finishes(tmp_path):
     assert p.returncode == 130, p.stderr
     assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
     assert "interrupted while writing" in p.stderr
-    assert _gone(int(p.stdout.split()[1]))
+    assert gone(int(p.stdout.split()[1]))
     summary = json.loads((out / "summary.json").read_text())
     assert summary["files"] == [] and summary["files_not_written"] == {
         "result.csv": INTERRUPTED}

@@ -13,24 +13,11 @@ from pathlib import Path
 
 import pytest
 
-from cosim import figure_process, run
+from cosim import figure_process
 from cosim.figure_process import FigureProcess
-from cosim.plots import RUN_FIGURE_NAMES, run_figure, save_run_figure
+from cosim.plots import RUN_FIGURE_NAMES
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-@pytest.fixture(scope="module")
-def result():
-    return run(stop_s=0.3)
-
-
-@pytest.fixture(scope="module")
-def drawn_here(result, tmp_path_factory) -> dict[str, bytes]:
-    folder = tmp_path_factory.mktemp("here")
-    for name in RUN_FIGURE_NAMES:
-        save_run_figure(run_figure(result, name), folder / name)
-    return {name: (folder / name).read_bytes() for name in RUN_FIGURE_NAMES}
 
 
 def _draw_all(helper: FigureProcess, result, folder: Path) -> dict[str, bytes]:

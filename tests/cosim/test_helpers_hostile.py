@@ -61,23 +61,6 @@ def test_ctrl_c_while_the_command_is_imported_is_one_line(module, tmp_path, fmus
     assert not out.exists()  # nothing was simulated
 
 
-@pytest.fixture(scope="module")
-def result():
-    from cosim import run
-
-    return run(stop_s=0.2)
-
-
-@pytest.fixture(scope="module")
-def drawn_here(result, tmp_path_factory) -> dict[str, bytes]:
-    from cosim.plots import RUN_FIGURE_NAMES, run_figure, save_run_figure
-
-    folder = tmp_path_factory.mktemp("here")
-    for name in RUN_FIGURE_NAMES:
-        save_run_figure(run_figure(result, name), folder / name)
-    return {name: (folder / name).read_bytes() for name in RUN_FIGURE_NAMES}
-
-
 def _state(pid: int) -> str:
     """A process's state letter ('Z' for a zombie), or '' once it is reaped."""
     try:
