@@ -62,6 +62,7 @@ class CsvProcess:
         self.path = Path(path)
         self.columns = tuple(columns)
         self._pid: int | None = None
+        self._ending: int | None = None  # a helper that replied, ending by itself: to reap
         self._rows_w: int | None = None
         self._replies = None
         self._fed = 0  # rows sent whole
@@ -131,6 +132,7 @@ class CsvProcess:
         """Whether the helper's file is now result.csv of `columns` and `data` (the run's
         trajectory), as write_result_csv writes it; the helper is stopped either way. Raises the
         OSError the helper met writing the file, as for `path`."""
+        replied = False
         try:
             if not self.running or tuple(columns) != self.columns:
                 return False
@@ -141,11 +143,22 @@ class CsvProcess:
             reply = self._reply()
             if reply is None:
                 return False
+            replied = True
             if "errno" in reply:
                 raise OSError(reply["errno"], reply["strerror"], str(self.path))
             return reply.get("rows") == len(data)
-        finally:  # also on a Ctrl-C while waiting: stopped before its file is removed
-            self.close()
+        finally:
+            if replied:  # it has closed its file and is ending by itself
+                self._let_end()
+            else:  # also on a Ctrl-C while waiting: stopped before its file is removed
+                self.close()
+
+    def _let_end(self) -> None:
+        """Let a helper that replied end by itself, its pipes closed: it is reaped by `close`,
+        later, so that the kernel tears its memory down (a few ms) while the run goes on."""
+        with interrupts_held():
+            self._ending, self._pid = self._pid, None
+            self._close_pipes()
 
     def close(self) -> None:
         """Stop the helper, whatever it is doing (its file stays, for the caller to remove);
@@ -154,13 +167,17 @@ class CsvProcess:
             self._stop()
 
     def _stop(self) -> None:
-        pid, self._pid = self._pid, None
-        if pid is not None:
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            os.waitpid(pid, 0)
+        for pid in (self._pid, self._ending):
+            if pid is not None:
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                os.waitpid(pid, 0)
+        self._pid = self._ending = None
+        self._close_pipes()
+
+    def _close_pipes(self) -> None:
         fd, self._rows_w = self._rows_w, None
         if fd is not None:
             os.close(fd)

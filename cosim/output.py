@@ -190,8 +190,8 @@ class RunFolder:
     def stage_result_csv(self, result) -> Path:
         """result.csv of `result` staged as `stage` does: the helper's file if it is that of
         the run's trajectory, else written here (the helper stopped and its file removed)."""
-        helper, self._csv = self._csv, None
-        if helper is not None:
+        helper = self._csv  # kept until release() reaps it (cosim.csv_process: `finish`)
+        if helper is not None and helper.running:
             self._staged = True
             traj = result.trajectory
             try:

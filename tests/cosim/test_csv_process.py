@@ -81,7 +81,11 @@ def test_the_helper_writes_the_same_bytes(case, faulty, tmp_path):
     traj = result.trajectory
     assert helper.finish(traj.columns, traj.data)
     assert (tmp_path / "helper.csv").read_bytes() == written_here(tmp_path, traj)
-    assert gone(pid) and not helper.running
+    assert not helper.running
+    wait_for(lambda: gone(pid), "the helper to end by itself once it replied")
+    helper.close()
+    with pytest.raises(ChildProcessError):  # reaped by close: no zombie left
+        os.waitpid(pid, os.WNOHANG)
 
 
 def test_a_run_folder_takes_the_helpers_file(tmp_path):
