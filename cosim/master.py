@@ -226,8 +226,10 @@ def simulate(
         status, message = "error", str(e)
     except KeyboardInterrupt:
         # the user stopped it: keep what was reached, so the files say so and lose nothing
+        # (the command takes a SIGTERM as a Ctrl-C: cosim.__main__)
+        reached_s = start_s + step_s * max(reached - 1, 0)
         status, message = "interrupted", (
-            f"interrupted by the user after t = {start_s + step_s * max(reached - 1, 0):.6g} s")
+            f"interrupted (Ctrl-C or SIGTERM) after t = {reached_s:.6g} s")
     flush(k0, reached)
     offer()
     kept = (reached - 1) // record_every + 1 if reached else 0

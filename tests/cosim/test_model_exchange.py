@@ -287,7 +287,7 @@ def test_ctrl_c_during_an_me_run_stops_it_as_in_cs_every_time(tmp_path):
         assert run.returncode == 130, stderr
         assert "Traceback" not in stderr and "Exception ignored" not in stderr, stderr
         summary = json.loads((out / "summary.json").read_text())
-        assert summary["status"] == "interrupted" and "interrupted by the user" in stderr
+        assert summary["status"] == "interrupted" and "interrupted (Ctrl-C or SIGTERM)" in stderr
         rows = np.loadtxt(out / "result.csv", delimiter=",", skiprows=1, ndmin=2)
         assert 1 <= len(rows) < 20001 and rows[-1, 0] < 20000
         assert np.all(np.isfinite(rows[:, 1]))  # every row kept is a row reached

@@ -177,7 +177,7 @@ def test_cli_ctrl_c_exits_130_with_a_valid_truncated_result(fmus, tmp_path):
     p.send_signal(signal.SIGINT)
     _, stderr = p.communicate(timeout=60)
     assert p.returncode == 130 and "Traceback" not in stderr
-    assert "interrupted by the user" in stderr
+    assert "interrupted (Ctrl-C or SIGTERM)" in stderr
     rows = np.loadtxt(out / "result.csv", delimiter=",", skiprows=1)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted" and 10 < len(rows) < 30001
