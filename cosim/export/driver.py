@@ -162,11 +162,7 @@ class FmuController:
     def close(self) -> None:
         if self._fmu is not None:
             fmu, self._fmu = self._fmu, None
-            try:
-                fmu.terminate()
-            except Exception:  # noqa: S110 - an instance in error cannot terminate; free it
-                pass
-            fmu.freeInstance()
+            end_instance(fmu)
 
     def __enter__(self) -> FmuController:
         return self
@@ -178,3 +174,13 @@ class FmuController:
         self.close()
         if self._unzipdir:
             shutil.rmtree(self._unzipdir, ignore_errors=True)
+
+
+def end_instance(fmu) -> None:
+    """Terminate an FMPy instance and free it; one in its error state may refuse to terminate,
+    and is freed all the same."""
+    try:
+        fmu.terminate()
+    except Exception:  # noqa: S110 - an instance in error cannot terminate; free it
+        pass
+    fmu.freeInstance()

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.errors import ConfigError, SimulationError
-from cosim.export.driver import FmuController, fmi2_callbacks
+from cosim.export.driver import FmuController, end_instance, fmi2_callbacks
 from cosim.export.system import COMPONENTS, CONNECTIONS
 from cosim.master import simulate
 from cosim.metrics import table_ii_checks, table_ii_limits
@@ -129,11 +129,7 @@ class FmuScenario:
 
         if self._fmu is not None:
             fmu, self._fmu = self._fmu, None
-            try:
-                fmu.terminate()
-            except Exception:  # noqa: S110 - an instance in error cannot terminate; free it
-                pass
-            fmu.freeInstance()
+            end_instance(fmu)
         if self._unzipdir:
             shutil.rmtree(self._unzipdir, ignore_errors=True)
             self._unzipdir = None

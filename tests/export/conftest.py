@@ -4,6 +4,10 @@ same C source for another design)."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 
 from controllers import design_controller, paper_model
@@ -58,3 +62,10 @@ def load_scenario_fmus(tmp_path_factory):
 
     return build_scenario_fmus(load_scenario(), tmp_path_factory.mktemp("scenario"),
                                warnings_as_errors=True)
+
+
+def fmutool_check(path: Path) -> subprocess.CompletedProcess:
+    """fmu-manipulation-toolbox's `fmutool -check` of an FMU (an independent FMI checker)."""
+    tool = Path(sys.executable).with_name("fmutool")
+    return subprocess.run([str(tool), "-input", str(path), "-check"], capture_output=True,
+                          text=True, timeout=120)

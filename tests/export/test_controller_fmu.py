@@ -4,10 +4,6 @@ master, the Python DiscreteController's closed loop to rounding (~1e-12)."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 from fmpy import read_model_description
@@ -20,7 +16,7 @@ from cosim.master import simulate
 from cosim.run import open_plant
 from cosim.scenarios import make_scenario
 from fmu.parameters import PAPER
-from tests.export.conftest import LIMIT_V, OP, STEP_S, design
+from tests.export.conftest import LIMIT_V, OP, STEP_S, design, fmutool_check
 
 STOP_S = 1.0  # the track run reaches the limit from ~0.1 s
 
@@ -48,9 +44,7 @@ def test_fmpy_validates_the_controller_fmu(dobc_fmus, version):
 
 @pytest.mark.parametrize("version", [2, 3])
 def test_fmutool_checks_the_controller_fmu(dobc_fmus, version):
-    tool = Path(sys.executable).with_name("fmutool")
-    done = subprocess.run([str(tool), "-input", str(dobc_fmus.for_version(version)), "-check"],
-                          capture_output=True, text=True, timeout=120)
+    done = fmutool_check(dobc_fmus.for_version(version))
     text = done.stdout + done.stderr
     assert done.returncode == 0, text
     assert f"No semantic error against the FMI-{version} standard" in text, text

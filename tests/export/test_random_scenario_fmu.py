@@ -22,7 +22,7 @@ from cosim.master import simulate
 from cosim.run import open_plant
 from cosim.scenarios import make_scenario
 from fmu.parameters import PAPER
-from tests.export.conftest import OP, STEP_S, design
+from tests.export.conftest import OP, STEP_S, design, fmutool_check
 
 ROOT = Path(__file__).resolve().parents[2]
 STOP_S = 0.5
@@ -51,9 +51,7 @@ def _run(path, log=None, **options):
 def test_random_scenario_fmu_is_valid(random_fmus, version):
     path = random_fmus.for_version(version)
     assert validate_fmu(str(path)) == []
-    tool = Path(sys.executable).with_name("fmutool")
-    done = subprocess.run([str(tool), "-input", str(path), "-check"], capture_output=True,
-                          text=True, timeout=120)
+    done = fmutool_check(path)
     assert f"No semantic error against the FMI-{version} standard" in done.stdout + done.stderr
 
 

@@ -3,10 +3,6 @@ the project's master samples from cosim/scenarios.py."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 from fmpy import simulate_fmu
@@ -16,6 +12,7 @@ from cosim.errors import ConfigError
 from cosim.export.scenario import scenario_numbers
 from cosim.scenarios import make_scenario
 from fmu.parameters import PAPER
+from tests.export.conftest import fmutool_check
 
 STEP_S = 1e-3
 
@@ -24,9 +21,7 @@ STEP_S = 1e-3
 def test_scenario_fmu_is_valid(load_scenario_fmus, version):
     path = load_scenario_fmus.for_version(version)
     assert validate_fmu(str(path)) == []
-    tool = Path(sys.executable).with_name("fmutool")
-    done = subprocess.run([str(tool), "-input", str(path), "-check"], capture_output=True,
-                          text=True, timeout=120)
+    done = fmutool_check(path)
     assert f"No semantic error against the FMI-{version} standard" in done.stdout + done.stderr
 
 
